@@ -8,8 +8,12 @@ during an episode, from plain arrays (truth is used here, and only here).
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
+import os
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -32,6 +36,9 @@ class Metric:
 
 METRICS: tuple[Metric, ...] = (
     Metric(name="schema_version", unit="", description="version of this metric schema"),
+    Metric(name="digest", unit="",
+           description="first 16 hex digits of the SHA-256 of the other non-timing metrics "
+                       "as canonical JSON (metrics_digest): equal digests, identical runs"),
     Metric(name="scenario", unit="", description="scenario name"),
     Metric(name="seed", unit="", description="root seed of the run"),
     Metric(name="planner", unit="", description="planner name"),
@@ -111,8 +118,25 @@ METRICS: tuple[Metric, ...] = (
                        "ran it", timing=True),
     Metric(name="planner_path_ms_p50", unit="ms",
            description="median wall time of all robots' path solves in a step", timing=True),
+    Metric(name="guard_limited_s", unit="s",
+           description="robot-seconds in which the collision guard cut a robot's speed"),
+    Metric(name="robot_oi_contact_s", unit="s",
+           description="robot-seconds in which a robot touched an OI in physics"),
+    Metric(name="robot_robot_contact_s", unit="s",
+           description="robot-seconds in which a robot touched another robot in physics"),
     Metric(name="mujoco_warnings", unit="count",
            description="MuJoCo warnings raised during the episode, summed over kinds"),
+    Metric(name="rejected_measurements", unit="count",
+           description="detections and position fixes the belief's input gate rejected "
+                       "before any filter saw them (non-finite, covariance not positive "
+                       "definite, beyond the sensor's reach, fix outside the arena)"),
+    Metric(name="unassigned_track_seconds", unit="s",
+           description="time integral of the number of confirmed tracks no robot was "
+                       "assigned to (more tracks than working robots, or a planner that "
+                       "did not assign them)"),
+    Metric(name="faults", unit="",
+           description="one entry per injected fault ([[faults]]): kind, start_s, "
+                       "duration_s, its own fields and its counters (jet_mj.faults)"),
     Metric(name="wall_time_s", unit="s", description="wall-clock time of the episode loop",
            timing=True),
     Metric(name="realtime_factor", unit="",
@@ -135,10 +159,92 @@ def validate_metrics(values: dict[str, Any]) -> dict[str, Any]:
     return {name: values[name] for name in METRIC_NAMES}
 
 
+TIMING_METRICS = frozenset(m.name for m in METRICS if m.timing)
+"""The machine-dependent metrics (wall times, ``*_ms``, ``realtime_factor``)."""
+
+DIGEST_KEY = "digest"
+
+
 def deterministic_part(values: dict[str, Any]) -> dict[str, Any]:
     """The metrics that must repeat bit for bit for the same seed (timings dropped)."""
-    timing = {m.name for m in METRICS if m.timing}
-    return {k: v for k, v in values.items() if k not in timing}
+    return {k: v for k, v in values.items() if k not in TIMING_METRICS}
+
+
+def canonical_json(values: dict[str, Any]) -> str:
+    """``values`` as canonical JSON: sorted keys, no spaces, shortest float repr, no NaN."""
+    return json.dumps(values, sort_keys=True, separators=(",", ":"), allow_nan=False,
+                      ensure_ascii=True)
+
+
+def metrics_digest(values: dict[str, Any]) -> str:
+    """First 16 hex digits of the SHA-256 of the metrics without timings (and without
+    ``digest`` itself), as :func:`canonical_json`. Two runs with the same digest have
+    bit-identical non-timing metrics."""
+    body = {k: v for k, v in deterministic_part(values).items() if k != DIGEST_KEY}
+    return hashlib.sha256(canonical_json(body).encode("ascii")).hexdigest()[:16]
+
+
+def with_digest(values: dict[str, Any]) -> dict[str, Any]:
+    """``values`` plus its :func:`metrics_digest`, validated."""
+    return validate_metrics({**values, DIGEST_KEY: metrics_digest(values)})
+
+
+class MetricsFileError(ValueError):
+    """A ``metrics.json`` is missing, truncated, not JSON or not a metrics object.
+
+    The message is one line: ``path[:line:column]: what is wrong``.
+    """
+
+
+def load_metrics(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """Read a ``metrics.json`` back, checking it whole.
+
+    Raises :class:`MetricsFileError` for a missing or unreadable file, a file
+    that is empty, truncated or not JSON (with the line and column where
+    parsing stopped), NaN or infinity, anything but an object, another
+    ``schema_version``, undefined or missing names (only ``digest`` may be
+    absent, in files written before it existed), and a stored ``digest`` that
+    does not match the contents (the file was edited or corrupted).
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise MetricsFileError(f"{p}: no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise MetricsFileError(f"{p}: cannot read ({exc})".splitlines()[0]) from None
+    if not text.strip():
+        raise MetricsFileError(f"{p}: empty file")
+
+    def _no_constant(name: str) -> Any:
+        raise ValueError(f"{name} is not allowed in metrics")
+
+    try:
+        values = json.loads(text, parse_constant=_no_constant)
+    except json.JSONDecodeError as exc:
+        body = text.rstrip()
+        cut = exc.pos >= len(body) or exc.msg.startswith("Unterminated string") or \
+            not body.endswith(("}", "]"))
+        why = "truncated" if cut else "not valid JSON"
+        raise MetricsFileError(f"{p}:{exc.lineno}:{exc.colno}: {why} ({exc.msg})") from None
+    except ValueError as exc:
+        raise MetricsFileError(f"{p}: {exc}") from None
+    if not isinstance(values, dict):
+        raise MetricsFileError(f"{p}: expected a JSON object, got {type(values).__name__}")
+    if values.get("schema_version") != SCHEMA_VERSION:
+        raise MetricsFileError(f"{p}: schema_version {values.get('schema_version')!r}, "
+                               f"expected {SCHEMA_VERSION}")
+    extra = sorted(set(values) - set(METRIC_NAMES))
+    if extra:
+        raise MetricsFileError(f"{p}: undefined names {extra}")
+    missing = sorted(set(METRIC_NAMES) - set(values) - {DIGEST_KEY})
+    if missing:
+        raise MetricsFileError(f"{p}: missing names {missing}")
+    stored = values.get(DIGEST_KEY)
+    if stored is not None and stored != metrics_digest(values):
+        raise MetricsFileError(f"{p}: digest {stored!r} does not match the contents "
+                               f"({metrics_digest(values)!r}): edited or corrupted")
+    return values
 
 
 def _percentile(values: list[float], q: float) -> float:
@@ -188,6 +294,9 @@ class EpisodeMetrics:
         self._belief_ms: list[float] = []
         self._components: list[int] = []
         self._slack_min: float | None = None
+        self._unassigned_s = 0.0
+        self.oi_events: list[tuple[float, int, str]] = []
+        self._guard_s = self._oi_contact_s = self._robot_contact_s = 0.0
 
     # -- observations -----------------------------------------------------------
 
@@ -196,6 +305,13 @@ class EpisodeMetrics:
         self._ctrl_sq += float(np.sum(tracking_error_m**2))
         self._ctrl_max = max(self._ctrl_max, float(np.max(tracking_error_m)))
         self._ctrl_n += len(tracking_error_m)
+
+    def contacts(self, guard_slowed: np.ndarray, touch_oi: np.ndarray,
+                 touch_robot: np.ndarray, dt_s: float) -> None:
+        """Per robot at one control tick: guard active, touching an OI, touching a robot."""
+        self._guard_s += dt_s * int(np.count_nonzero(guard_slowed))
+        self._oi_contact_s += dt_s * int(np.count_nonzero(touch_oi))
+        self._robot_contact_s += dt_s * int(np.count_nonzero(touch_robot))
 
     def localization(self, pose_error: np.ndarray, pose_covs: np.ndarray) -> None:
         """Estimated minus true poses (n, 3), heading error wrapped; covariances (n, 3, 3)."""
@@ -216,9 +332,21 @@ class EpisodeMetrics:
         for j in np.argsort(gaps):
             if gaps[j] < MATCH_RADIUS_M:
                 self.track_truth[track_id] = int(j)
+                self.oi_events.append((t_s, int(j), "confirmed"))
                 if self.discovery[j] is None:
                     self.discovery[j] = t_s
                 break
+
+    def lost(self, t_s: float, track_id: int) -> None:
+        """A confirmed track was lost (for the OI's event history)."""
+        j = self.track_truth.get(track_id)
+        if j is not None:
+            self.oi_events.append((t_s, j, "lost"))
+
+    def unassigned(self, track_ids: list[int], assignment: dict[int, int]) -> None:
+        """The confirmed tracks at one planning step and the plan's robot -> track map."""
+        served = set(assignment.values())
+        self._unassigned_s += sum(1 for tid in track_ids if tid not in served) * self.dt
 
     def tracks(self, track_ids: list[int], position_means: np.ndarray,
                position_covs: np.ndarray, true_positions: np.ndarray) -> None:
@@ -271,11 +399,12 @@ class EpisodeMetrics:
 
     def finish(self, *, header: dict[str, Any], track_counters: Any,
                planner_summary: dict[str, float], mujoco_warnings: int,
-               wall_time_s: float) -> dict[str, Any]:
+               wall_time_s: float, rejected_measurements: int = 0,
+               faults: list[dict[str, Any]] | None = None) -> dict[str, Any]:
         """Every metric, validated against :data:`METRICS`."""
         found = [t for t in self.discovery if t is not None]
         duration = header["duration_s"]
-        return validate_metrics({
+        return with_digest({
             **header,
             "controller_rmse_m": math.sqrt(self._ctrl_sq / max(self._ctrl_n, 1)),
             "controller_max_error_m": self._ctrl_max,
@@ -311,7 +440,13 @@ class EpisodeMetrics:
             "planner_ms_max": max(self._planner_ms, default=0.0),
             "planner_nbv_ms_p50": _percentile(self._nbv_ms, 50),
             "planner_path_ms_p50": _percentile(self._path_ms, 50),
+            "guard_limited_s": self._guard_s,
+            "robot_oi_contact_s": self._oi_contact_s,
+            "robot_robot_contact_s": self._robot_contact_s,
             "mujoco_warnings": mujoco_warnings,
+            "rejected_measurements": int(rejected_measurements),
+            "unassigned_track_seconds": round(self._unassigned_s, 9),
+            "faults": list(faults or []),
             "wall_time_s": wall_time_s,
             "realtime_factor": duration / wall_time_s if wall_time_s > 0 else 0.0,
         })

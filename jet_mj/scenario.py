@@ -125,6 +125,11 @@ class RobotsConfig:
     max_speed_m_s : top speed, set by the wheel-speed limit (wheel radius x max wheel rate).
     wheel_radius_m, track_width_m : wheel radius and distance between wheel centres, metres.
     footprint_radius_m : radius of the disc that bounds the chassis, metres.
+    collision_guard : slow a robot down before it drives into a teammate or a tracked
+        OI (:mod:`controllers.collision_guard`); ``false`` gives the paper's point robots.
+    guard_clearance_m : footprint gap at which the guard stops motion towards a body, m.
+    guard_braking_distance_m : the guard's speed cap rises from 0 at the clearance to the
+        top speed this much farther out, m.
     """
 
     count: int = 1
@@ -134,6 +139,9 @@ class RobotsConfig:
     wheel_radius_m: float = 0.05
     track_width_m: float = 0.3
     footprint_radius_m: float = 0.2
+    collision_guard: bool = True
+    guard_clearance_m: float = 0.05
+    guard_braking_distance_m: float = 0.2
 
     def __post_init__(self) -> None:
         if not isinstance(self.count, int) or isinstance(self.count, bool) or self.count < 1:
@@ -143,6 +151,8 @@ class RobotsConfig:
         _positive("robots.wheel_radius_m", self.wheel_radius_m)
         _positive("robots.track_width_m", self.track_width_m)
         _positive("robots.footprint_radius_m", self.footprint_radius_m)
+        _non_negative("robots.guard_clearance_m", self.guard_clearance_m)
+        _positive("robots.guard_braking_distance_m", self.guard_braking_distance_m)
         if self.poses and len(self.poses) != self.count:
             _fail("robots.poses", len(self.poses), f"gives {len(self.poses)} poses for "
                   f"robots.count = {self.count}")
@@ -426,6 +436,72 @@ class PriorConfig:
             _fail("prior.components", [], "prior.kind = 'mixture' needs at least one component")
 
 
+FAULT_KINDS: dict[str, tuple[str, ...]] = {
+    # kind -> its own fields (besides kind, start_s and duration_s)
+    "sensor_dropout": ("robot",),
+    "robot_failure": ("robot",),
+    "solver_failure": ("solver",),
+    "measurement_corruption": ("robot", "mode", "channel"),
+    "target_burst": ("target", "factor"),
+    "extra_targets": ("count",),
+    "fix_loss": ("robot",),
+    "odometry_bias": ("robot", "bias_rad_s"),
+}
+FAULT_ALL_ROBOTS = -1
+
+
+@dataclass(frozen=True, kw_only=True)
+class FaultConfig:
+    """One injected fault, active on ``[start_s, start_s + duration_s)``.
+
+    Each kind uses only its own fields (:data:`FAULT_KINDS`); giving another
+    one a non-default value is an error. What each kind does, and its
+    documented outcome, is in :mod:`jet_mj.faults` and the README.
+
+    Attributes
+    ----------
+    kind : ``sensor_dropout``, ``robot_failure``, ``solver_failure``,
+        ``measurement_corruption``, ``target_burst``, ``extra_targets``,
+        ``fix_loss`` or ``odometry_bias``.
+    start_s : when the fault starts, seconds of simulated time.
+    duration_s : how long it lasts, seconds (> 0; it may outlast the episode).
+    robot : the robot it hits; ``-1`` (all robots) only for
+        ``measurement_corruption`` and ``fix_loss``.
+    target : the OI of a ``target_burst``.
+    factor : a ``target_burst`` OI moves at ``factor`` times its modelled speed (> 1).
+    mode : ``measurement_corruption`` values: ``nan``, ``inf`` or ``outlier``
+        (finite, 1e3 to 1e6 m away).
+    channel : what ``measurement_corruption`` corrupts: ``detections``
+        (one extra corrupt detection per robot and step), ``fixes`` (every due
+        position fix replaced) or ``both``.
+    solver : which ``solver_failure`` solver fails: ``path``, ``nbv`` or ``both``.
+    count : number of extra OIs of ``extra_targets`` (>= 1); they enter the
+        arena at ``start_s`` and leave it at the end of the window.
+    bias_rad_s : (left, right) bias added to the measured wheel speeds, rad/s.
+    """
+
+    kind: str = ""
+    start_s: float = 0.0
+    duration_s: float = 0.0
+    robot: int = FAULT_ALL_ROBOTS
+    target: int = -1
+    factor: float = 3.0
+    mode: str = "nan"
+    channel: str = "both"
+    solver: str = "both"
+    count: int = 1
+    bias_rad_s: tuple[float, float] = (0.0, 0.0)
+
+    @property
+    def end_s(self) -> float:
+        """End of the window (exclusive), seconds."""
+        return self.start_s + self.duration_s
+
+    def active(self, t_s: float) -> bool:
+        """Whether the fault is active at ``t_s`` (half-open window, 1 ns tolerance)."""
+        return self.start_s - 1e-9 <= t_s < self.end_s - 1e-9
+
+
 @dataclass(frozen=True, kw_only=True)
 class Scenario:
     """Everything that defines one episode. See the section classes for units."""
@@ -443,6 +519,7 @@ class Scenario:
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
     estimation: EstimationConfig = field(default_factory=EstimationConfig)
     prior: PriorConfig = field(default_factory=PriorConfig)
+    faults: tuple[FaultConfig, ...] = ()
 
 
 # ---------------------------------------------------------------------------
@@ -579,7 +656,52 @@ def _check_consistency(s: Scenario) -> None:
         for j, ob in enumerate(s.obstacles):
             if ob.contains(st[:2], s.targets.radius_m):
                 _fail(where, st.tolist(), f"is inside obstacles[{j}]")
+    _check_faults(s)
 
+
+def _check_faults(s: Scenario) -> None:
+    """The ``[[faults]]`` entries: kind, window and the kind's own fields."""
+    n, m = s.robots.count, s.targets.count
+    defaults = FaultConfig()
+    for k, f in enumerate(s.faults):
+        where = f"faults[{k}]"
+        if f.kind not in FAULT_KINDS:
+            close = difflib.get_close_matches(f.kind, list(FAULT_KINDS), n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            _fail(f"{where}.kind", f.kind, f"must be one of {list(FAULT_KINDS)}" + hint)
+        _non_negative(f"{where}.start_s", f.start_s)
+        _positive(f"{where}.duration_s", f.duration_s)
+        own = FAULT_KINDS[f.kind]
+        for name in ("robot", "target", "factor", "mode", "channel", "solver", "count",
+                     "bias_rad_s"):
+            if name not in own and getattr(f, name) != getattr(defaults, name):
+                _fail(f"{where}.{name}", getattr(f, name),
+                      f"not used by kind {f.kind!r} (its fields: {list(own)})")
+        if "robot" in own:
+            all_ok = f.kind in ("measurement_corruption", "fix_loss")
+            lo = FAULT_ALL_ROBOTS if all_ok else 0
+            if not lo <= f.robot < n:
+                span = "-1 (all) or " if all_ok else ""
+                _fail(f"{where}.robot", f.robot,
+                      f"must be {span}a robot index in [0, {n}) (robots.count = {n})")
+        if f.kind == "target_burst":
+            if not 0 <= f.target < m:
+                _fail(f"{where}.target", f.target,
+                      f"must be an OI index in [0, {m}) (targets.count = {m})")
+            if not (math.isfinite(f.factor) and f.factor > 1.0):
+                _fail(f"{where}.factor", f.factor, "must be a finite number > 1")
+        if f.kind == "measurement_corruption":
+            if f.mode not in ("nan", "inf", "outlier"):
+                _fail(f"{where}.mode", f.mode, "must be 'nan', 'inf' or 'outlier'")
+            if f.channel not in ("detections", "fixes", "both"):
+                _fail(f"{where}.channel", f.channel,
+                      "must be 'detections', 'fixes' or 'both'")
+        if f.kind == "solver_failure" and f.solver not in ("path", "nbv", "both"):
+            _fail(f"{where}.solver", f.solver, "must be 'path', 'nbv' or 'both'")
+        if f.kind == "extra_targets" and not 1 <= f.count <= 64:
+            _fail(f"{where}.count", f.count, "must be an integer in [1, 64]")
+        if f.kind == "odometry_bias" and not any(f.bias_rad_s):
+            _fail(f"{where}.bias_rad_s", list(f.bias_rad_s), "must not be all zero")
 
 def parse_override(text: str) -> tuple[list[str], Any]:
     """Parse ``--set key.path=value``; the value is read as a TOML value, else a string."""
@@ -762,4 +884,8 @@ def dump_scenario(scenario: Scenario) -> str:
                 lines += ["", "[[prior.components]]"] + _table_lines(comp)
     for ob in scenario.obstacles:
         lines += ["", "[[obstacles]]"] + _table_lines(ob)
+    for fault in scenario.faults:
+        own = ("kind", "start_s", "duration_s", *FAULT_KINDS.get(fault.kind, ()))
+        lines += ["", "[[faults]]"] + [line for line in _table_lines(fault)
+                                       if line.split(" = ", 1)[0] in own]
     return "\n".join(lines) + "\n"

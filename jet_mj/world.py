@@ -315,6 +315,14 @@ class World:
 
         self.overhead_camera_id = int(ids(cam, ["overhead"])[0])
 
+        # Who owns each geom: robot i -> i, OI j -> n + j, anything else -> -1.
+        owner = np.full(m.ngeom, -1, dtype=int)
+        for i, g in enumerate(self.robot_geom_ids):
+            owner[g] = i
+        for j, g in enumerate(self.target_geom_ids):
+            owner[g] = len(self.robot_geom_ids) + j
+        self._geom_owner = _readonly(owner)
+
     def _check_robot_geometry(self) -> None:
         """The planner's kinematics (scenario) must be the physics' (robot.xml).
 
@@ -464,6 +472,32 @@ class World:
         lo, hi = self.target_actuator_ctrlrange[..., 0], self.target_actuator_ctrlrange[..., 1]
         self.data.ctrl[self.target_actuator_ids] = np.clip(cmd, lo, hi)
 
+    def place_target(self, j: int, state: np.ndarray) -> None:
+        """Move OI ``j`` to ``state`` (px m, py m, vx m/s, vy m/s) at once (fault injection).
+
+        The position may lie outside the arena (where extra OIs wait); the
+        velocity is also written as its command. Runs ``mj_forward``.
+        """
+        st = np.asarray(state, dtype=float).reshape(4)
+        if not np.all(np.isfinite(st)):
+            raise ValueError(f"state {st.tolist()} must be finite")
+        d = self.data
+        d.qpos[self.target_qpos_adr[j]] = st[:2] - self._target_origin_xy[j]
+        d.qvel[self.target_qvel_adr[j]] = st[2:]
+        lo, hi = self.target_actuator_ctrlrange[j, :, 0], self.target_actuator_ctrlrange[j, :, 1]
+        d.ctrl[self.target_actuator_ids[j]] = np.clip(st[2:], lo, hi)
+        mujoco.mj_forward(self.model, d)
+
+    def set_target_speed_limit(self, j: int, max_speed_m_s: float) -> None:
+        """Set OI ``j``'s per-axis velocity command limit, m/s (a ``target_burst``)."""
+        if not (math.isfinite(max_speed_m_s) and max_speed_m_s > 0):
+            raise ValueError(f"max_speed_m_s = {max_speed_m_s!r}: must be positive and finite")
+        ids = self.target_actuator_ids[j]
+        self.model.actuator_ctrlrange[ids] = (-max_speed_m_s, max_speed_m_s)
+        ranges = self.target_actuator_ctrlrange.copy()
+        ranges[j] = self.model.actuator_ctrlrange[ids]
+        self.target_actuator_ctrlrange = _readonly(ranges)
+
     # -- stepping ---------------------------------------------------------
 
     def step(self, n_steps: int = 1) -> None:
@@ -479,6 +513,26 @@ class World:
         ``mj_step`` leaves them one step behind; call this before ``mj_ray``.
         """
         mujoco.mj_forward(self.model, self.data)
+
+    def body_contacts(self) -> tuple[np.ndarray, np.ndarray]:
+        """Which robots touch an OI, and which touch another robot, right now.
+
+        Returns
+        -------
+        (n,) bool robot-OI and (n,) bool robot-robot, from the active contacts.
+        """
+        n = self.n_robots
+        touch_oi = np.zeros(n, dtype=bool)
+        touch_robot = np.zeros(n, dtype=bool)
+        ncon = int(self.data.ncon)
+        if ncon:
+            a = self._geom_owner[self.data.contact.geom1[:ncon]]
+            b = self._geom_owner[self.data.contact.geom2[:ncon]]
+            for x, y in ((a, b), (b, a)):
+                robot = (x >= 0) & (x < n)
+                touch_oi[x[robot & (y >= n)]] = True
+                touch_robot[x[robot & (y >= 0) & (y < n) & (y != x)]] = True
+        return touch_oi, touch_robot
 
     def warnings(self) -> dict[str, int]:
         """Nonzero MuJoCo warning counters since the last reset.

@@ -25,6 +25,13 @@ horizon_s = 2.0
 alpha = 0.35
 """
 
+FAULT = """
+[[faults]]
+start_s = 0.0
+duration_s = 1.0
+{}
+"""
+
 # (description, TOML text or None for VALID, extra CLI args, text the message must contain)
 CASES = [
     ("toml syntax", "name = \n[robots", [], "line"),
@@ -53,6 +60,20 @@ CASES = [
     ("OI faster than its cap", VALID.replace("0.3, 0.0]]", "0.9, 0.0]]"), [],
      "targets.states[0]"),
     ("negative seed", VALID, ["--seed", "-4"], "--seed"),
+    ("fault robot out of range", VALID + FAULT.format('kind = "sensor_dropout"\nrobot = 7'),
+     [], "faults[0].robot = 7"),
+    ("unknown fault kind", VALID + FAULT.format('kind = "sensor_dropuot"'), [],
+     "did you mean 'sensor_dropout'"),
+    ("fault field of another kind", VALID + FAULT.format('kind = "fix_loss"\nfactor = 2.0'),
+     [], "faults[0].factor"),
+    ("fault zero duration", VALID + FAULT.format('kind = "fix_loss"').replace(
+        "duration_s = 1.0", "duration_s = 0.0"), [], "faults[0].duration_s"),
+    ("fault bad mode", VALID + FAULT.format('kind = "measurement_corruption"\nmode = "zero"'),
+     [], "faults[0].mode"),
+    ("fault unknown key", VALID + FAULT.format('kind = "fix_loss"\nrobto = 0'), [],
+     "faults[0].robto"),
+    ("burst factor too small", VALID + FAULT.format(
+        'kind = "target_burst"\ntarget = 0\nfactor = 0.5'), [], "faults[0].factor"),
 ]
 
 

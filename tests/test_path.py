@@ -214,19 +214,64 @@ def test_forced_failure_falls_back_to_a_feasible_reference() -> None:
                        good.reference.sample(again.reference.times_s)[:, :2], atol=1e-9)
     assert opt.stats.as_dict() == {
         "solves": 3, "successes": 1, "failures": 2, "forced_failures": 2, "relaxed": 0,
-        "warm_starts": 0, "fallback_previous": 1, "fallback_straight": 1}
+        "retargeted": 0, "warm_starts": 0, "fallback_previous": 1, "fallback_straight": 1}
 
 
-def test_unreachable_goal_gives_a_fallback_not_an_exception() -> None:
+def test_unreachable_goal_ends_at_the_closest_reachable_point() -> None:
+    """Out of reach, the L1 terminal penalty gives the closest reachable end point."""
     opt = PathOptimizer(PathParams(), LIMITS, RING)
-    sol = _solve(opt, goal_xy=np.array([-9.0, 4.0]), time_to_go_s=2.0)
-    assert sol.status == "fallback_straight" and not sol.success
-    assert sol.solver_status == "unreachable"
+    goal = np.array([-9.0, 4.0])
+    sol = _solve(opt, goal_xy=goal, time_to_go_s=2.0)
+    assert sol.status == "retargeted" and not sol.success
+    assert opt.stats.retargeted == 1 and opt.stats.failures == 0
     ref = sol.reference
+    # IPOPT meets bounds to its tolerance; _feasible accepts 10 x constraint_tolerance_m.
     assert np.all(np.abs(_wheels(ref.states[:, 3], ref.states[:, 4]))
-                  <= LIMITS.max_wheel_speed_rad_s + 1e-9)
-    start_gap = np.hypot(9.0, 4.0)
-    assert np.hypot(*(ref.states[-1, :2] - [-9.0, 4.0])) < start_gap - 1.0  # heads there
+                  <= LIMITS.max_wheel_speed_rad_s + 1e-6)
+    # The start pose faces +x, away from the goal. The end point can be at most v_max T
+    # closer than the start; turn-then-drive gets 1.50 m closer, this solve 1.46 m (its
+    # regulariser and J_LL trade against the 100 s/m penalty), so more than 1 m is asserted.
+    start_gap = float(np.hypot(9.0, 4.0))
+    miss = float(np.hypot(*(sol.knot_states[-1, :2] - goal)))
+    assert start_gap - LIMITS.max_speed_m_s * 2.0 - 1e-6 <= miss < start_gap - 1.0
+    # The next call keeps the same goal, so it continues the plan (warm start).
+    nxt = _solve(opt, t0_s=0.1, start_pose=ref.sample(0.1)[:3], goal_xy=goal, time_to_go_s=1.9)
+    assert nxt.warm_started and nxt.status == "retargeted"
+
+
+def test_multistart_keeps_the_better_local_optimum() -> None:
+    """A guess through the off-line component never ends worse than the straight guess."""
+    rng = np.random.default_rng(11)
+    for trial in range(6):
+        mixture = _belief(rng, 30)
+        start = np.array([*rng.uniform(-3, 3, 2), rng.uniform(-np.pi, np.pi)])
+        goal = start[:2] + rng.uniform(-1.5, 1.5, 2)
+        res = {}
+        for multi in (False, True):
+            opt = PathOptimizer(PathParams(multistart=multi), LIMITS, RING)
+            res[multi] = opt.solve(t0_s=0.0, start_pose=start, start_cov_xy=S_X, goal_xy=goal,
+                                   time_to_go_s=2.5, mixture=mixture)
+        assert res[True].success, trial
+        if res[False].success:
+            # The objectives differ by the regulariser only (<= 1e-3 s here), hence the slack.
+            assert res[True].objective >= res[False].objective - 1e-3, trial
+
+
+def test_keepout_disc_is_respected_at_every_knot() -> None:
+    """A moving body placed on the free path: every knot stays out of its disc."""
+    free = _solve(PathOptimizer(PathParams(), LIMITS, RING), time_to_go_s=3.0)
+    n = free.knot_states.shape[0] - 1
+    t = np.arange(n + 1) * 3.0 / n
+    # The body is on the free path's middle knot at t = 1.5 s, moving at 0.2 m/s.
+    velocity = np.array([0.0, 0.2])
+    at_t0 = free.knot_states[n // 2, :2] - 1.5 * velocity
+    body = np.array([*at_t0, *velocity, 0.4])
+    sol = _solve(PathOptimizer(PathParams(), LIMITS, RING), keepout=body[None],
+                 time_to_go_s=3.0)
+    assert sol.status in ("solved", "relaxed")
+    centre = at_t0 + t[:, None] * velocity
+    assert np.min(np.hypot(*(free.knot_states[:, :2] - centre).T)) < 1e-9
+    assert np.all(np.hypot(*(sol.knot_states[1:, :2] - centre[1:]).T) >= 0.4 - 1e-6)
 
 
 def test_goal_just_out_of_reach_is_relaxed() -> None:
@@ -271,7 +316,7 @@ def test_any_call_returns_a_wheel_feasible_reference(ring: PathOptimizer, x: flo
     if sol.success:
         assert np.max(np.abs(ref.states[-1, :2] - goal)) <= 1e-6
     if dist > LIMITS.max_speed_m_s * horizon + 0.05:
-        assert sol.status == "fallback_straight" and sol.solver_status == "unreachable"
+        assert sol.status in ("retargeted", "fallback_straight")
 
 
 def test_same_inputs_give_identical_outputs() -> None:
@@ -299,7 +344,11 @@ def test_closed_form_derivatives_match_finite_differences(detector: DetectionMod
     mixture = _belief(rng, 5, half_size_m=1.5)
     start, goal = np.array([0.1, 0.2, 0.3]), np.array([0.5, 0.5])
     cols, _, _ = opt._prune(start, goal, 2.0, S_X, mixture, 1.3)
-    par = np.concatenate([[0.4], goal, start, cols.ravel(order="F")])
+    # Two active keep-out discs, so their constraint Hessians are checked too.
+    bodies = np.array([[0.6, 0.1, 0.2, -0.1, 0.3], [-0.2, 0.6, 0.0, 0.3, 0.4]])
+    keep = opt._keepout_params(start, 2.0, bodies)
+    assert np.all(keep.reshape(-1, 5)[:, 4] > 0)
+    par = np.concatenate([[0.4], goal, start, cols.ravel(order="F"), keep])
     solver = opt._solver_cold
     f, grad_f = solver.get_function("nlp_f"), solver.get_function("nlp_grad_f")
     hess_l, jac_g = solver.get_function("nlp_hess_l"), solver.get_function("nlp_jac_g")

@@ -291,3 +291,16 @@ def test_forward_updates_kinematics() -> None:
     np.testing.assert_allclose(fresh[:2], [x + 0.195 * np.cos(yaw), y + 0.195 * np.sin(yaw)],
                                atol=1e-3)  # 1 mm: the chassis pitches slightly on its caster
     assert not np.allclose(stale, fresh)  # mj_step leaves site_xpos one step behind
+
+
+def test_body_contacts_name_who_touches_whom() -> None:
+    # Robots 0 and 1 overlap by 1 cm (radii 0.2 m); robot 2 overlaps OI 0 (0.2 + 0.15 m);
+    # robot 3 and OI 1 are far from everything.
+    poses = np.array([[-4.0, -4.0, 0.0], [-3.61, -4.0, 0.0], [0.0, 0.0, 0.0], [4.0, 4.0, 0.0]])
+    states = np.array([[0.34, 0.0, 0.0, 0.0], [-4.0, 4.0, 0.0, 0.0]])
+    w = World.from_scenario(Scenario(robots=RobotsConfig(count=4),
+                                     targets=TargetsConfig(count=2)), poses, states)
+    w.step(5)
+    touch_oi, touch_robot = w.body_contacts()
+    assert touch_oi.tolist() == [False, False, True, False]
+    assert touch_robot.tolist() == [True, True, False, False]

@@ -27,6 +27,18 @@ expected number of them (the scenario's ``prior.expected_count``, by default
    and ``p`` is unchanged (the others still follow the shared belief);
 4. a lost track's Gaussian ``N(a_bar, Sigma)`` goes back in:
    ``p <- (N_u p + N) / (N_u + 1)`` and ``N_u <- N_u + 1``.
+
+The input gate
+--------------
+Before any filter sees them, :meth:`TeamBelief.update` and
+:meth:`TeamBelief.update_fixes` drop (and count, in
+:attr:`TeamBelief.rejected_measurements`) what no working sensor can produce:
+a detection with a non-finite position or covariance, a covariance that is not
+symmetric positive definite, a robot index out of range, or a range beyond the
+sensor's reach plus six standard deviations of its range noise; a position fix
+that is not finite or lies outside the arena grown by six fix standard
+deviations. With a working sensor a gate rejection has a probability below
+1e-8 per measurement, so fault-free runs never trip it.
 """
 
 from __future__ import annotations
@@ -154,6 +166,12 @@ class TeamBelief:
         self.expected_untracked = float(scenario.targets.count if count < 0 else count)
         self._initial_tracks(scenario)
         self._time_s = 0.0
+        self.rejected_detections = 0
+        self.rejected_fixes = 0
+        sen = scenario.sensor
+        reach_m = min(sen.range_m, float(np.hypot(*scenario.arena.size_m)))
+        self._max_range_m = reach_m + 6.0 * (sen.noise_range_m + sen.noise_range_per_m * reach_m)
+        self._fix_margin_m = 6.0 * est.fix_std_m
 
     def _initial_tracks(self, scenario: Scenario) -> None:
         """Study 1's OIs start tracked: one exact detection of each at time 0."""
@@ -178,36 +196,83 @@ class TeamBelief:
         """Whether the position fixes of this step are due."""
         return self._fixes.due(time_s)
 
-    def update_fixes(self, fixes_xy_m: np.ndarray) -> None:
-        """Fuse one position fix (n, 2) per robot."""
-        for loc, z in zip(self.localizers, np.asarray(fixes_xy_m), strict=True):
+    @property
+    def rejected_measurements(self) -> int:
+        """Detections and position fixes the input gate has rejected so far."""
+        return self.rejected_detections + self.rejected_fixes
+
+    def _fix_ok(self, z: np.ndarray) -> bool:
+        return bool(z.shape == (2,) and np.all(np.isfinite(z))
+                    and self.scenario.arena.contains(z, -self._fix_margin_m))
+
+    def _detection_ok(self, meas: Measurement) -> bool:
+        z = np.asarray(meas.z_rel_m, dtype=float)
+        r = np.asarray(meas.cov_rel_m2, dtype=float)
+        if not (isinstance(meas.robot, int | np.integer) and 0 <= meas.robot < len(self.localizers)
+                and z.shape == (2,) and r.shape == (2, 2)):
+            return False
+        if not (np.all(np.isfinite(z)) and np.all(np.isfinite(r))):
+            return False
+        if abs(r[0, 1] - r[1, 0]) > 1e-9 * max(abs(r[0, 0]), abs(r[1, 1]), 1e-300):
+            return False
+        if not (r[0, 0] > 0 and r[0, 0] * r[1, 1] - r[0, 1] * r[1, 0] > 0):
+            return False
+        return bool(np.hypot(z[0], z[1]) <= self._max_range_m)
+
+    def update_fixes(self, fixes_xy_m: np.ndarray, available: np.ndarray | None = None) -> None:
+        """Fuse one position fix (n, 2) per robot.
+
+        ``available`` (n,) bool marks the robots whose fix arrived (default:
+        all). A fix the input gate rejects is counted and not fused.
+        """
+        fixes = np.asarray(fixes_xy_m, dtype=float)
+        if len(fixes) != len(self.localizers):
+            raise ValueError(f"{len(fixes)} fixes for {len(self.localizers)} robots")
+        for i, (loc, z) in enumerate(zip(self.localizers, fixes, strict=True)):
+            if available is not None and not available[i]:
+                continue
+            if not self._fix_ok(z):
+                self.rejected_fixes += 1
+                continue
             loc.update_fix(z)
 
-    def update(self, time_s: float, measurements: list[Measurement]) -> BeliefStep:
-        """Fuse one scan of every robot's camera and move the beliefs to ``time_s``."""
+    def update(self, time_s: float, measurements: list[Measurement],
+               sensing: np.ndarray | None = None) -> BeliefStep:
+        """Fuse one scan of every robot's camera and move the beliefs to ``time_s``.
+
+        ``sensing`` (n,) bool marks the robots that scanned (default: all). A
+        robot that did not scan (a sensor dropout) makes no negative update and
+        cannot miss a track. Measurements the input gate rejects are counted
+        and dropped.
+        """
         poses = self.robot_poses()
         covs = self.robot_covs()
         z_world, r_world, sensor = [], [], []
         for meas in measurements:
+            if not self._detection_ok(meas):
+                self.rejected_detections += 1
+                continue
             z, r = world_measurement(meas.z_rel_m, meas.cov_rel_m2, poses[meas.robot],
                                      covs[meas.robot])
             z_world.append(z)
             r_world.append(r)
             sensor.append(meas.robot)
         live = self.tracks.tracks
-        if live:
-            seen = in_field_of_view(poses, np.array([t.position_mean() for t in live]),
+        looking = poses if sensing is None else poses[np.asarray(sensing, dtype=bool)]
+        if live and len(looking):
+            seen = in_field_of_view(looking, np.array([t.position_mean() for t in live]),
                                     self.detector).any(axis=0)
             in_view = {t.id: bool(v) for t, v in zip(live, seen, strict=True)}
         else:
-            in_view = {}
+            in_view = {t.id: False for t in live}
         res = self.tracks.step(time_s, np.array(z_world).reshape(-1, 2),
                                np.array(r_world).reshape(-1, 2, 2),
                                sensor_ids=np.array(sensor, dtype=int), in_view=in_view)
 
         start = time.perf_counter()
         self.untracked.predict(time_s - self._time_s)
-        self.untracked.update_negative(poses)
+        if len(looking):
+            self.untracked.update_negative(looking)
         self.expected_untracked = max(self.expected_untracked - len(res.first_detections), 0.0)
         for lost in res.lost:
             weight = 1.0 / (self.expected_untracked + 1.0)

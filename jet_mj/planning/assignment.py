@@ -26,7 +26,11 @@ Departures from the paper, so that nothing fails silently:
   or ``-ln P*``);
 * with more tracks than robots (``r > n``, outside the paper's ``m <= n``)
   the ``n`` most urgent tracks, largest predicted position covariance
-  (trace) first, are assigned and the rest reported in ``unassigned``.
+  (trace) first, are assigned and the rest reported in ``unassigned``;
+  an unassigned track's covariance grows, so it moves up the order at the
+  next assignment (time-sharing);
+* robots marked inactive (``active``, a failed robot) get no track; the
+  assignment runs on the others alone.
 """
 
 from __future__ import annotations
@@ -282,6 +286,7 @@ def assign(
     cost: CostKind = "euclidean",
     detector: DetectionModel | None = None,
     robot_covs: np.ndarray | None = None,
+    active: Sequence[bool] | np.ndarray | None = None,
 ) -> AssignmentResult:
     """Assign robots to tracked OIs: linear assignment with dummy columns (Hungarian).
 
@@ -294,12 +299,30 @@ def assign(
     detector : the detection model (``detection`` only).
     robot_covs : (n, 2, 2) or (n, 3, 3) robot pose covariances at ``t0 + T``
         (``detection`` only; zero when omitted).
+    active : (n,) bool, robots that may be assigned (default: all); the
+        others explore (``track_of_robot`` -1) whatever the tracks.
 
     Returns
     -------
     AssignmentResult; never raises for an unreachable OI or ``r > n``.
     """
     n = len(discs)
+    if active is not None and not all(bool(a) for a in active):
+        mask = np.asarray(active, dtype=bool)
+        if mask.shape != (n,):
+            raise ValueError(f"active: expected {n} flags, got {mask.shape}")
+        idx = np.flatnonzero(mask)
+        covs = None if robot_covs is None else np.asarray(robot_covs, float)[idx]
+        sub = assign([discs[i] for i in idx], targets, cost=cost, detector=detector,
+                     robot_covs=covs)
+        full = [-1] * n
+        for k, i in enumerate(idx):
+            full[int(i)] = sub.track_of_robot[k]
+        return AssignmentResult(
+            robot_of_track=MappingProxyType({tid: (int(idx[r]) if r >= 0 else -1)
+                                             for tid, r in sub.robot_of_track.items()}),
+            track_of_robot=tuple(full), unreachable=sub.unreachable,
+            unassigned=sub.unassigned, cost=sub.cost, pair_cost=sub.pair_cost, kind=sub.kind)
     ids = [int(t.id) for t in targets]
     if len(set(ids)) != len(ids):
         raise ValueError(f"targets: duplicate track ids {ids}")

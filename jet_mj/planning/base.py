@@ -53,6 +53,12 @@ class PlanningInfo:
     new_track : a track was confirmed at this step (Algorithm 1, line 6).
     detector : the detection model shared with the camera.
     scenario : arena, obstacles, robot limits and planner parameters.
+    robot_active : per robot, whether it can move; empty means all can. A
+        planner must not assign a track to an inactive robot, and its
+        reference is to stay where it is (a ``robot_failure`` fault).
+    forced_solver_failures : ``"path"`` and/or ``"nbv"``: solves of these kinds
+        must skip the solver and take their failure fallback (a
+        ``solver_failure`` fault).
     """
 
     t_s: float
@@ -65,6 +71,17 @@ class PlanningInfo:
     new_track: bool = False
     detector: DetectionModel | None = None
     scenario: Scenario | None = None
+    robot_active: tuple[bool, ...] = ()
+    forced_solver_failures: frozenset[str] = frozenset()
+
+    def active_mask(self) -> np.ndarray:
+        """(n,) bool: ``robot_active``, all True when it is empty."""
+        n = len(np.asarray(self.robot_poses).reshape(-1, 3))
+        if not self.robot_active:
+            return np.ones(n, dtype=bool)
+        if len(self.robot_active) != n:
+            raise ValueError(f"robot_active has {len(self.robot_active)} entries for {n} robots")
+        return np.array(self.robot_active, dtype=bool)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -86,6 +103,13 @@ class Plan:
     nbv_goals: np.ndarray | None = None
     assignment: dict[int, int] = field(default_factory=dict)
     stats: dict[str, Any] = field(default_factory=dict)
+
+
+def stay_reference(pose: np.ndarray, t_s: float) -> Reference:
+    """Hold ``pose`` (x m, y m, theta rad) from ``t_s`` on: the reference of a failed robot."""
+    p = np.asarray(pose, dtype=float).reshape(3)
+    return Reference(times_s=np.array([float(t_s)]),
+                     states=np.array([[p[0], p[1], p[2], 0.0, 0.0]]))
 
 
 class Planner(Protocol):

@@ -25,7 +25,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from controllers import DiffDriveLimits, Reference
-from jet_mj.planning.base import Plan, PlanningInfo
+from jet_mj.planning.base import Plan, PlanningInfo, stay_reference
 from jet_mj.planning.pursuit import PursuitParams, pursuit_reference, waypoint_reference
 from jet_mj.scenario import Scenario
 
@@ -106,14 +106,15 @@ class SweepPlanner:
         self._chase = PursuitParams(stop_distance_m=0.5)
 
     def _pursuers(self, info: PlanningInfo) -> dict[int, int]:
-        """robot -> track id, nearest robot per track (Hungarian on distance)."""
-        if not info.tracks:
+        """robot -> track id, nearest working robot per track (Hungarian on distance)."""
+        active = np.flatnonzero(info.active_mask())
+        if not info.tracks or not len(active):
             return {}
-        robots = np.asarray(info.robot_poses)[:, :2]
+        robots = np.asarray(info.robot_poses)[active, :2]
         tracks = np.array([t.mean[:2] for t in info.tracks])
         cost = np.hypot(*(robots[:, None, :] - tracks[None, :, :]).transpose(2, 0, 1))
         rows, cols = linear_sum_assignment(cost)
-        return {int(r): info.tracks[c].id for r, c in zip(rows, cols, strict=True)}
+        return {int(active[r]): info.tracks[c].id for r, c in zip(rows, cols, strict=True)}
 
     def plan(self, info: PlanningInfo) -> Plan:
         """Sweep or pursue, re-planned every call from the estimated poses."""
@@ -125,7 +126,12 @@ class SweepPlanner:
         by_id = {t.id: t for t in info.tracks}
         refs: list[Reference] = []
         roles: list[str] = []
+        active = info.active_mask()
         for i, pose in enumerate(np.asarray(info.robot_poses)):
+            if not active[i]:  # a failed robot stays put
+                refs.append(stay_reference(pose, info.t_s))
+                roles.append("failed")
+                continue
             if i in pursue:
                 track = by_id[pursue[i]]
                 # Aim where the OI will be in a second, not where it was.

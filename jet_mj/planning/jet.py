@@ -33,7 +33,7 @@ import numpy as np
 
 from controllers import DiffDriveLimits, Reference
 from jet_mj.planning.assignment import CostKind, assign, predict_tracks
-from jet_mj.planning.base import Plan, PlanningInfo
+from jet_mj.planning.base import Plan, PlanningInfo, stay_reference
 from jet_mj.planning.nbv import NBVParams, NBVProblem, NBVSolution, NBVSolver
 from jet_mj.planning.path import PathOptimizer, PathParams
 from jet_mj.planning.pursuit import PursuitParams, pursuit_reference
@@ -66,7 +66,10 @@ class JetParams:
         (0.34 s to 95 % of 1 m/s measured in MuJoCo, models/diff_drive/README.md);
         the first horizon's reachable sets are computed for ``T - startup_s``.
     pursuit_lead_s : a pursuing robot aims where its OI will be this much later, s.
-    pursuit_standoff_m : and stops this far short of it, m (not to push the OI).
+    pursuit_standoff_m : and stops this far short of it (centre to centre), m: the
+        footprints (0.2 m + 0.15 m) plus a margin, the baselines' chase distance too.
+    keepout_margin_m : paths keep the robot's footprint this far from every nearby
+        tracked OI's body (predicted mean), m; negative disables the keep-out.
     """
 
     assignment_cost: CostKind = "euclidean"
@@ -74,7 +77,8 @@ class JetParams:
     nbv_speed_fraction: float = 0.85
     startup_s: float = 0.4
     pursuit_lead_s: float = 0.5
-    pursuit_standoff_m: float = 0.3
+    pursuit_standoff_m: float = 0.5
+    keepout_margin_m: float = 0.05
 
 
 class JetPlanner:
@@ -108,9 +112,10 @@ class JetPlanner:
         self._t0: float | None = None
         self._nbv: NBVSolution | None = None
         self._track_of_robot: tuple[int, ...] = (-1,) * n
+        self._active: tuple[bool, ...] = (True,) * n  # robot_active at the last NBV solve
+        self._nbv_forced = 0
         self._counts = {"nbv_solves": 0, "nbv_failures": 0, "hybrid_fallbacks": 0,
-                        "infeasible_pairs": 0, "unreachable_tracks": 0,
-                        "goal_retargets": 0}
+                        "infeasible_pairs": 0, "unreachable_tracks": 0}
 
     # -- the two levels ---------------------------------------------------------
 
@@ -124,9 +129,15 @@ class JetPlanner:
         discs = reachable_discs(poses, reach_s,
                                 max_speed_m_s=frac * self.limits.max_speed_m_s,
                                 max_turn_rate_rad_s=frac * self.limits.max_turn_rate_rad_s)
+        active = info.active_mask()
+        # A failed robot reaches only where it is (radius 0: the NBV fixes it there).
+        discs = tuple(d if active[i] else reachable_disc(poses[i], 0.0, max_speed_m_s=1.0,
+                                                         max_turn_rate_rad_s=1.0)
+                      for i, d in enumerate(discs))
         targets = predict_tracks(info.tracks, self.model, time_left_s)
         assignment = assign(discs, targets, cost=self.params.assignment_cost,
-                            detector=self.detector, robot_covs=info.robot_covs)
+                            detector=self.detector, robot_covs=info.robot_covs,
+                            active=active)
         previous = None if self._nbv is None else self._nbv.goals
         diffusion = s.estimation.untracked_diffusion_m2_s
         problem = NBVProblem(
@@ -134,7 +145,9 @@ class JetPlanner:
             obstacles=s.obstacles, targets=targets, assignment=assignment,
             untracked=info.untracked, untracked_scale=info.untracked_scale,
             process_cov=diffusion * time_left_s * np.eye(2), previous_goals=previous)
-        solution = self.nbv.solve(problem)
+        forced = "nbv" in info.forced_solver_failures
+        solution = self.nbv.solve(problem, force_failure=forced)
+        self._nbv_forced += int(forced)
         self._counts["nbv_solves"] += 1
         self._counts["nbv_failures"] += int(not solution.success)
         self._counts["infeasible_pairs"] += len(solution.infeasible_pairs)
@@ -142,22 +155,14 @@ class JetPlanner:
         self._track_of_robot = assignment.track_of_robot
         return solution
 
-    def _reachable_goal(self, pose: np.ndarray, goal: np.ndarray, time_left_s: float
-                        ) -> np.ndarray:
-        """The NBV point, or the closest point to it that can still be reached.
-
-        A robot that was blocked (another robot, an OI, a wall) or lagged its
-        reference may no longer reach its NBV point by ``t0 + T``; the path then
-        heads for the nearest point of its reachable disc (turn, then drive, at
-        95 % of the path's top speed), and the step is counted.
-        """
-        frac = 0.95 * self.params.path.wheel_speed_fraction
-        disc = reachable_disc(pose, time_left_s, max_speed_m_s=frac * self.limits.max_speed_m_s,
-                              max_turn_rate_rad_s=frac * self.limits.max_turn_rate_rad_s)
-        if disc.contains(goal):
-            return goal
-        self._counts["goal_retargets"] += 1
-        return disc.project(goal)
+    def _keepout(self, info: PlanningInfo) -> np.ndarray | None:
+        """(k, 5) keep-out discs for the paths: every tracked OI's mean and velocity, m."""
+        margin = self.params.keepout_margin_m
+        if margin < 0 or not info.tracks:
+            return None
+        radius = (self.scenario.robots.footprint_radius_m + self.scenario.targets.radius_m
+                  + margin)
+        return np.array([[*t.mean[:4], radius] for t in info.tracks], dtype=float)
 
     def plan(self, info: PlanningInfo) -> Plan:
         """One planning step of Algorithm 1 (lines 8-15)."""
@@ -167,7 +172,9 @@ class JetPlanner:
         if new_horizon:
             self._t0 = t
         time_left = self._t0 + self.horizon_s - t
-        if new_horizon or info.new_track or self._nbv is None:
+        active = tuple(bool(a) for a in info.active_mask())
+        if new_horizon or info.new_track or self._nbv is None or active != self._active:
+            self._active = active  # a robot failed or recovered: re-assign now
             tic = time.perf_counter()
             self._nbv = self._solve_high_level(info, time_left)
             stats["nbv_ms"] = 1e3 * (time.perf_counter() - tic)
@@ -175,6 +182,7 @@ class JetPlanner:
                 stats["constraint_slack_min"] = float(min(self._nbv.pair_slack.values()))
         sol = self._nbv
         by_id = {t_.id: t_ for t_ in info.tracks}
+        keepout = self._keepout(info)
 
         tic = time.perf_counter()
         refs: list[Reference] = []
@@ -182,6 +190,10 @@ class JetPlanner:
         path_failures = 0
         poses = np.asarray(info.robot_poses, dtype=float)
         for i, pose in enumerate(poses):
+            if not active[i]:
+                refs.append(stay_reference(pose, t))
+                roles.append("failed")
+                continue
             tid = self._track_of_robot[i]
             if sol.roles[i] == "pursuit" and tid in by_id:
                 # Hybrid behaviour: chase the OI, ignore exploration.
@@ -193,12 +205,16 @@ class JetPlanner:
                 roles.append(f"pursuit {tid}")
                 self._counts["hybrid_fallbacks"] += 1
                 continue
-            goal = self._reachable_goal(pose, sol.goals[i], time_left)
+            # An NBV point the robot can no longer reach (it was blocked, or lagged its
+            # reference) is left to the path OCP: it ends at the closest reachable point
+            # and keeps the goal fixed, so the warm start survives (status "retargeted").
+            goal = sol.goals[i]
             path = self.paths[i].solve(
                 t0_s=t, start_pose=pose, start_cov_xy=np.asarray(info.robot_covs)[i, :2, :2],
                 goal_xy=goal, time_to_go_s=time_left, mixture=info.untracked,
                 mixture_scale=info.untracked_scale, dt_out_s=self.dt_s,
-                arena_bounds_m=self.scenario.arena.bounds)
+                arena_bounds_m=self.scenario.arena.bounds,
+                force_failure="path" in info.forced_solver_failures, keepout=keepout)
             path_failures += int(path.status.startswith("fallback"))
             refs.append(path.reference)
             roles.append(f"tracking {tid}" if tid >= 0 else "exploring")
@@ -218,5 +234,7 @@ class JetPlanner:
             "solver_failures": float(self._counts["nbv_failures"] + path_failures),
             "hybrid_fallbacks": float(self._counts["hybrid_fallbacks"]),
             "infeasible_pairs": float(self._counts["infeasible_pairs"]),
-            "goal_retargets": float(self._counts["goal_retargets"]),
+            "goal_retargets": float(sum(p.stats.retargeted for p in self.paths)),
+            "forced_failures": float(self._nbv_forced
+                                     + sum(p.stats.forced_failures for p in self.paths)),
         }

@@ -79,7 +79,34 @@ when the goal is reachable and the penalty exceeds the constraint's
 multiplier the slacks are zero (to IPOPT's tolerance, far below
 ``terminal_tolerance_m``); when tracking error has made the goal just out of
 reach, the solve still returns the closest wheel-feasible path (status
-``"relaxed"``) instead of failing.
+``"relaxed"`` within ``relaxed_tolerance_m``, ``"retargeted"`` beyond) instead
+of failing. Retargeting here, and not by moving the goal in the caller, keeps
+the goal fixed through the horizon, so the next call still continues this one
+(an earlier version projected the goal onto the reachable disc every step and
+lost the warm start in about 45 % of solves).
+
+Keep-out
+--------
+The paper's robots and OIs are points; here they are bodies, and a path that
+runs through its OI pushes it, which breaks the tracking filter's motion
+model. Up to ``keepout_bodies`` moving discs (the nearest tracked OIs'
+predicted means, radius robot + OI + margin) are kept out of at every knot,
+
+    |p_k - (a_j + t_k v_j)|^2 >= r_j^2,      k = 1..N,
+
+stage by stage, so the warm start's multiplier shift is unchanged. A goal
+inside a disc is then out of reach, and the terminal L1 penalty gives the
+closest point outside it ("retargeted").
+
+Multi-start
+-----------
+``J_LL`` is not concave, and where the belief is nearly flat along the straight
+line to the goal its gradient there is nearly zero (the paper's Sec. VI): a
+solve started from the straight path stays on it, and the robot never leaves
+its OI's path to explore. Cold solves therefore also start from a path through
+the densest belief component the robot can pass on its way
+(:meth:`PathOptimizer._via_point`) and keep the solution with the lower NLP
+objective. Warm starts continue the chosen one.
 
 Derivatives
 -----------
@@ -184,14 +211,19 @@ class PathParams:
         terminal multiplier; 100 s/m is far above ``J_LL``'s sensitivities, about 1 s/m).
     terminal_tolerance_m : a solve that ends within this of the goal is ``"solved"``.
     relaxed_tolerance_m : a solve that ends farther than ``terminal_tolerance_m`` but within
-        this is ``"relaxed"`` (usable, not a success); farther is a failure. Goals farther
-        than ``v_max T`` plus this are not attempted (``"unreachable"``).
+        this is ``"relaxed"``, farther ``"retargeted"`` (both usable, not a success).
     wheel_speed_fraction : plan with wheel rates up to this fraction of the limit (< 1 leaves
         the tracker authority for corrections; 1 plans at the limit).
     allow_reverse : allow ``v < 0``. Off by default: the Kanayama tracker is stable only for
         forward references.
     arena_margin_m : clearance from the arena bounds kept by interior knots, metres.
     warm_start : shift the previous solution on continuation calls.
+    multistart : cold solves also start from a path through the densest belief component
+        the robot can visit on its way (module notes, "Multi-start"), and keep the better.
+    via_min_offset_m : ... when that component lies at least this far from the straight
+        line to the goal (closer, the straight guess already covers it), m.
+    keepout_bodies : number of moving keep-out discs (``solve(keepout=...)``) the knots
+        respect, nearest first; 0 removes the constraints.
     """
 
     n_knots: int = 20
@@ -210,15 +242,23 @@ class PathParams:
     allow_reverse: bool = False
     arena_margin_m: float = 0.3
     warm_start: bool = True
+    multistart: bool = True
+    via_min_offset_m: float = 0.3
+    keepout_bodies: int = 2
 
     def __post_init__(self) -> None:
         for name in ("n_knots", "max_components", "max_iter"):
             value = getattr(self, name)
             if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
                 raise ValueError(f"PathParams.{name} = {value!r}: must be a positive integer")
+        if not (isinstance(self.keepout_bodies, int) and not isinstance(self.keepout_bodies, bool)
+                and self.keepout_bodies >= 0):
+            raise ValueError(f"PathParams.keepout_bodies = {self.keepout_bodies!r}: must be an "
+                             "integer >= 0")
         if self.n_knots < 2:
             raise ValueError(f"PathParams.n_knots = {self.n_knots!r}: must be at least 2")
-        for name in ("omega_weight", "accel_weight", "angular_accel_weight", "arena_margin_m"):
+        for name in ("omega_weight", "accel_weight", "angular_accel_weight", "arena_margin_m",
+                     "via_min_offset_m"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"PathParams.{name} = {value!r}: must be a finite number >= 0")
@@ -244,15 +284,16 @@ class PathSolution:
     reference : the trajectory for the tracker, from ``t0_s`` to ``t0_s + time_to_go_s``,
         sampled every ``dt_out_s`` and at the end (columns x, y, theta, v, omega).
     status : ``"solved"``; ``"relaxed"`` (the NLP converged but the goal was just out of
-        reach: the closest path, ending within ``relaxed_tolerance_m``); or, when the NLP
-        did not deliver, ``"fallback_previous"`` / ``"fallback_straight"``.
+        reach: the closest path, ending within ``relaxed_tolerance_m``); ``"retargeted"``
+        (the goal is out of reach: the NLP's path ends at the closest point it can reach);
+        or, when the NLP did not deliver, ``"fallback_previous"`` / ``"fallback_straight"``.
     success : ``status == "solved"``: converged, every constraint met.
     objective : ``J_LL`` of ``reference`` (Simpson on the knots for solves; a fine
         trapezoid for fallbacks), seconds; the pruned components are not counted.
     iterations : NLP iterations (0 when the solver was not run).
     solve_ms : wall time of the whole call, milliseconds (not part of determinism).
     solver_status : the solver's return status, or why it was not run
-        (``"forced"``, ``"unreachable"``, ``"exception: ..."``).
+        (``"forced"``, ``"exception: ..."``).
     warm_started : the NLP started from the shifted previous solution.
     n_components : belief components passed to the NLP (after pruning).
     pruned_bound_s : upper bound on the ``J_LL`` of the dropped components, seconds.
@@ -279,10 +320,10 @@ class PathSolution:
 class PathStats:
     """Counters over the life of a :class:`PathOptimizer` (mutable on purpose).
 
-    ``solves`` counts calls; each ends as one of ``successes``, ``relaxed`` or
-    ``failures`` (the NLP did not deliver: solver failure, forced failure,
-    exception, unreachable goal, terminal miss), and each failure as exactly one
-    of ``fallback_previous`` and ``fallback_straight``.
+    ``solves`` counts calls; each ends as one of ``successes``, ``relaxed``,
+    ``retargeted`` or ``failures`` (the NLP did not deliver: solver failure, forced
+    failure, exception), and each failure as exactly one of ``fallback_previous``
+    and ``fallback_straight``.
     """
 
     solves: int = 0
@@ -290,6 +331,7 @@ class PathStats:
     failures: int = 0
     forced_failures: int = 0
     relaxed: int = 0
+    retargeted: int = 0
     warm_starts: int = 0
     fallback_previous: int = 0
     fallback_straight: int = 0
@@ -416,8 +458,11 @@ class PathOptimizer:
         self._nw = nw
         n_pts = 2 * n + 1
         # Parameters: h, goal (2), start pose (3; its position is the origin o of the GM
-        # columns), then a (6, n_s K) block of GM columns.
-        n_par = 6 + 6 * n_s * k_max
+        # columns), a (6, n_s K) block of GM columns, then per keep-out body (ax, ay, vx,
+        # vy, r^2) in the world frame.
+        n_keep = p.keepout_bodies
+        self._par_keep = 6 + 6 * n_s * k_max
+        n_par = self._par_keep + 5 * n_keep
         w_sx, p_sx = ca.SX.sym("w", nw), ca.SX.sym("p", n_par)
         h_sx = p_sx[0]
 
@@ -437,6 +482,12 @@ class PathOptimizer:
             ubg += [0.0] * 3
             if not p.allow_reverse:
                 g.append(v)
+                lbg.append(0.0)
+                ubg.append(ca.inf)
+            for j in range(n_keep):  # |p_{k+1} - a_j(t_{k+1})|^2 >= r_j^2
+                b = p_sx[self._par_keep + 5 * j:self._par_keep + 5 * j + 5]
+                d = knots[k + 1][:2] - b[:2] - (k + 1) * h_sx * b[2:4]
+                g.append(ca.dot(d, d) - b[4])
                 lbg.append(0.0)
                 ubg.append(ca.inf)
             mids.append(_arc_sx(knots[k], v, om, 0.5 * h_sx))
@@ -542,7 +593,7 @@ class PathOptimizer:
         Hessians as ``(xx, xy, yy)`` or ``(xx, xy, xt, yy, yt, tt)``.
         """
         k_max, n_s = self.params.max_components, self.detector.n_mixands
-        blocks = ca.reshape(par[6:], 6, n_s * k_max)
+        blocks = ca.reshape(par[6:self._par_keep], 6, n_s * k_max)
         z = pts - ca.repmat(ca.horzcat(par[3], par[4], 0), m, 1)  # about the origin o
         px, py, th = z[:, 0], z[:, 1], z[:, 2]
         ones_k, ones_m = ca.DM.ones(k_max, 1), ca.DM.ones(m, 1)
@@ -700,7 +751,8 @@ class PathOptimizer:
               goal_xy: np.ndarray, time_to_go_s: float, mixture: GaussianMixture,
               mixture_scale: float = 1.0, dt_out_s: float = 0.1,
               arena_bounds_m: tuple[float, float, float, float] | None = None,
-              force_failure: bool = False) -> PathSolution:
+              force_failure: bool = False,
+              keepout: np.ndarray | None = None) -> PathSolution:
         """Plan from ``start_pose`` at ``t0_s`` to ``goal_xy`` at ``t0_s + time_to_go_s``.
 
         Parameters
@@ -717,6 +769,9 @@ class PathOptimizer:
         arena_bounds_m : optional ``(xmin, xmax, ymin, ymax)``; interior knots keep
             ``params.arena_margin_m`` from them (widened to contain start and goal).
         force_failure : skip the solver and act as if it had failed (tests, fault injection).
+        keepout : optional (k, 5) moving discs the knots keep out of, each
+            ``(x m, y m, vx m/s, vy m/s, radius m)`` at ``t0_s`` (e.g. tracked OIs' means,
+            radius robot + OI + margin); the ``params.keepout_bodies`` nearest are used.
 
         Returns
         -------
@@ -732,7 +787,8 @@ class PathOptimizer:
         h = time_to_go_s / n
         cols, n_used, pruned = self._prune(start, goal, time_to_go_s, s_x, mixture,
                                            float(mixture_scale))
-        par = np.concatenate([[h], goal, start, cols.ravel(order="F")])
+        par = np.concatenate([[h], goal, start, cols.ravel(order="F"),
+                              self._keepout_params(start, time_to_go_s, keepout)])
         cont = self._continuation(t0_s, t_end, goal)
         if cont is not None:
             # The heading is free modulo 2 pi, the warm start is not: unwrap next to it.
@@ -745,53 +801,65 @@ class PathOptimizer:
         if force_failure:
             reason = "forced"
             self.stats.forced_failures += 1
-        elif gap_m > p.relaxed_tolerance_m:
-            reason = "unreachable"  # out of the reachable disc: the solver would only fail
         else:
             reason = None
         warm, iters = False, 0
         if reason is None:
             lbx, ubx = self._bounds(start, goal, arena_bounds_m)
             if cont is not None and p.warm_start:
-                x0, lam_x, lam_g = self._shift(cont, t0_s, h, start)
+                guesses = [self._shift(cont, t0_s, h, start)]
                 solver, warm = self._solver_warm, True
                 self.stats.warm_starts += 1
             else:
-                xs, us = _turn_then_drive(start, goal, time_to_go_s, n, self._v_max,
-                                          self._omega_max)
-                x0, lam_x, lam_g = self._pack_w(xs, us, goal), 0.0, 0.0
+                guesses = [(self._pack_w(*_turn_then_drive(start, goal, time_to_go_s, n,
+                                                           self._v_max, self._omega_max),
+                                         goal), 0.0, 0.0)]
+                via = self._via_point(start, goal, time_to_go_s, mixture) \
+                    if p.multistart and gap_m <= 0.0 else None
+                if via is not None:
+                    guesses.append((self._pack_w(*_via_path(start, via, goal, time_to_go_s, n,
+                                                            self._v_max, self._omega_max),
+                                                 goal), 0.0, 0.0))
                 solver = self._solver_cold
-            x0 = np.clip(x0, lbx, ubx)
-            ok = False
-            try:
-                out = solver(x0=x0, p=par, lbx=lbx, ubx=ubx, lbg=self._lbg, ubg=self._ubg,
-                             lam_x0=lam_x, lam_g0=lam_g)
-                st = solver.stats()
-                iters = int(st.get("iter_count", 0))
-                reason = str(st.get("return_status", "unknown"))
-                w_opt = np.asarray(out["x"]).ravel()
-                g_opt = np.asarray(out["g"]).ravel()
-                ok = reason in _SUCCESS and self._feasible(w_opt, g_opt, lbx, ubx)
-            except RuntimeError as err:  # CasADi evaluation errors: a failure like any other
-                reason = f"exception: {err}"
-            if ok:
+            best = None
+            for x0, lam_x, lam_g in guesses:
+                try:
+                    out = solver(x0=np.clip(x0, lbx, ubx), p=par, lbx=lbx, ubx=ubx,
+                                 lbg=self._lbg, ubg=self._ubg, lam_x0=lam_x, lam_g0=lam_g)
+                    st = solver.stats()
+                    iters += int(st.get("iter_count", 0))
+                    status = str(st.get("return_status", "unknown"))
+                    w_opt = np.asarray(out["x"]).ravel()
+                    ok = status in _SUCCESS and self._feasible(
+                        w_opt, np.asarray(out["g"]).ravel(), lbx, ubx)
+                except RuntimeError as err:  # CasADi evaluation errors: a failure like any other
+                    status, ok = f"exception: {err}", False
+                if ok and (best is None or float(out["f"]) < best[0]):
+                    best = (float(out["f"]), w_opt, out, status)
+                elif best is None:
+                    reason = status
+            if best is not None:
+                _, w_opt, out, reason = best
                 xs, us = self._unpack_w(w_opt)
+                plan = _Plan(t0_s=t0_s, h_s=h, states=xs, controls=us, goal_xy=goal.copy(),
+                             lam_x=np.asarray(out["lam_x"]).ravel(),
+                             lam_g=np.asarray(out["lam_g"]).ravel())
+                self._prev = plan
+                # Out of reach, the L1 penalty makes the end point the closest reachable
+                # one (up to J_LL / terminal_penalty), so every converged solve is usable.
                 miss = float(np.hypot(*(xs[n, :2] - goal)))
-                if miss <= p.relaxed_tolerance_m:
-                    plan = _Plan(t0_s=t0_s, h_s=h, states=xs, controls=us, goal_xy=goal.copy(),
-                                 lam_x=np.asarray(out["lam_x"]).ravel(),
-                                 lam_g=np.asarray(out["lam_g"]).ravel())
-                    self._prev = plan
-                    exact = miss <= p.terminal_tolerance_m
-                    if exact:
-                        self.stats.successes += 1
-                    else:
-                        self.stats.relaxed += 1
-                    j_ll = float(self._j_fn(w_opt, par))
-                    return self._solution(plan, t0_s, t_end, dt_out_s,
-                                          "solved" if exact else "relaxed", exact, j_ll, iters,
-                                          tic, reason, warm, n_used, pruned)
-                reason = f"terminal miss {miss:.3g} m"
+                if miss <= p.terminal_tolerance_m:
+                    status = "solved"
+                    self.stats.successes += 1
+                elif miss <= p.relaxed_tolerance_m:
+                    status = "relaxed"
+                    self.stats.relaxed += 1
+                else:
+                    status = "retargeted"
+                    self.stats.retargeted += 1
+                j_ll = float(self._j_fn(w_opt, par))
+                return self._solution(plan, t0_s, t_end, dt_out_s, status, status == "solved",
+                                      j_ll, iters, tic, reason, warm, n_used, pruned)
 
         self.stats.failures += 1
         if cont is not None:
@@ -885,6 +953,51 @@ class PathOptimizer:
                     b_cov[keep, 0, 1], b_cov[keep, 1, 1]])
                 cols[3, l, nk:] = cols[5, l, nk:] = 1.0  # padding: zero weight, unit cov
         return cols.reshape(6, n_s * k_max), nk, pruned
+
+    def _keepout_params(self, start: np.ndarray, horizon_s: float,
+                        keepout: np.ndarray | None) -> np.ndarray:
+        """(5 M,) keep-out parameters: the nearest bodies the robot can meet, else inert.
+
+        A body the robot is already inside (estimates drift, OIs move) keeps only 90 % of
+        the current distance, so the first knot is never infeasible by construction; a
+        body out of reach over the horizon, or an unused slot, gets ``r = 0``.
+        """
+        m = self.params.keepout_bodies
+        out = np.zeros((m, 5))
+        out[:, :2] = start[:2]  # inert slots: r = 0, |d|^2 >= 0 always holds
+        if keepout is None or m == 0:
+            return out.ravel()
+        bodies = np.asarray(keepout, dtype=float).reshape(-1, 5)
+        bodies = bodies[np.all(np.isfinite(bodies), axis=1)]
+        if len(bodies) == 0:
+            return out.ravel()
+        dist = np.hypot(*(bodies[:, :2] - start[:2]).T)
+        speed = np.hypot(*bodies[:, 2:4].T)
+        near = dist <= (self._v_max + speed) * horizon_s + bodies[:, 4]
+        for row, j in enumerate(np.flatnonzero(near)[np.argsort(dist[near], kind="stable")][:m]):
+            r = min(bodies[j, 4], 0.9 * dist[j])
+            out[row] = (*bodies[j, :4], r * r)
+        return out.ravel()
+
+    def _via_point(self, start: np.ndarray, goal: np.ndarray, horizon_s: float,
+                   mixture: GaussianMixture) -> np.ndarray | None:
+        """The densest component mean a path can pass through on its way to the goal.
+
+        Candidates lie inside the ellipse ``|q - x0| + |q - x*| <= 0.8 v_max T`` (a
+        fifth of the time left for turning) and at least ``via_min_offset_m`` from the
+        segment start-goal; density is the component's peak ``w_k / (2 pi sqrt|S_k|)``.
+        """
+        mu = mixture.means
+        d_s = np.hypot(*(mu - start[:2]).T)
+        d_g = np.hypot(*(mu - goal).T)
+        seg = goal - start[:2]
+        t = np.clip((mu - start[:2]) @ seg / max(float(seg @ seg), 1e-12), 0.0, 1.0)
+        off = np.hypot(*(mu - start[:2] - t[:, None] * seg).T)
+        ok = (d_s + d_g <= 0.8 * self._v_max * horizon_s) & (off >= self.params.via_min_offset_m)
+        if not np.any(ok):
+            return None
+        peak = mixture.weights / np.sqrt(np.maximum(det(mixture.covs), 1e-300))
+        return mu[np.flatnonzero(ok)[np.argmax(peak[ok])]].copy()
 
     def _continuation(self, t0_s: float, t_end_s: float, goal: np.ndarray) -> _Plan | None:
         """The previous plan if this call continues it (same goal and end time, later t0)."""
@@ -992,6 +1105,22 @@ def _out_times(t0: float, t_end: float, dt: float) -> np.ndarray:
     t = t0 + dt * np.arange(n + 1)
     t = t[t < t_end - 1e-9]
     return np.append(t, t_end)
+
+
+def _via_path(start: np.ndarray, via: np.ndarray, goal: np.ndarray, horizon_s: float, n: int,
+              v_max: float, omega_max: float) -> tuple[np.ndarray, np.ndarray]:
+    """Two turn-then-drive legs, start to ``via`` then to ``goal``; intervals split by length.
+
+    Knot poses (N+1, 3) and controls (N, 2) on the same grid as :func:`_turn_then_drive`,
+    wheel-feasible; an initial guess only (the second leg starts where the first ended).
+    """
+    h = horizon_s / n
+    l1 = float(np.hypot(*(via - start[:2])))
+    l2 = float(np.hypot(*(goal - via)))
+    n1 = min(max(round(n * l1 / max(l1 + l2, 1e-9)), 1), n - 1)
+    xs1, us1 = _turn_then_drive(start, via, n1 * h, n1, v_max, omega_max)
+    xs2, us2 = _turn_then_drive(xs1[-1], goal, (n - n1) * h, n - n1, v_max, omega_max)
+    return np.vstack([xs1, xs2[1:]]), np.vstack([us1, us2])
 
 
 def _turn_then_drive(start: np.ndarray, goal: np.ndarray, horizon_s: float, n: int,

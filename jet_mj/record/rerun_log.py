@@ -43,6 +43,8 @@ path                                 archetype        what
 ``plots/planner/<key>``              Scalars          every numeric entry of ``StepSnapshot.stats``
                                                       (lists give one series per element)
 ``log/planner``                      TextLog          non-numeric stats, when they change
+``log/faults``                       TextLog          a fault starting (WARN) or ending (INFO)
+``plots/faults/active``              Scalars          number of faults active at each step
 ``plots/recorder/log_ms``            Scalars          this recorder's own time per step
 ``meta/scenario``                    TextDocument     static: the resolved scenario (TOML)
 ===================================  ===============  ==========================================
@@ -241,6 +243,7 @@ class RerunRecorder:
         self._pending: tuple[float, dict[tuple[int, int], float]] | None = None
         self._step = 0
         self._last_text: dict[str, str] = {}
+        self._faults_before: tuple[str, ...] = ()
         self._columns: dict[str, _Column] = {}
         self._roles_key: tuple[str, ...] | None = None
         self._roles_rgba = np.zeros((0, 4), dtype=np.uint8)
@@ -421,6 +424,7 @@ class RerunRecorder:
         self._scalar("plots/belief/components_total", t, s.untracked.n_components)
         self._scalar("plots/belief/expected_untracked", t, s.expected_untracked)
         self._log_stats(t, s.stats)
+        self._log_faults(t, s.active_faults)
 
         if self._step % p.heatmap_every == 0:
             self._log_belief(t, s)
@@ -515,6 +519,23 @@ class RerunRecorder:
                     self._last_text[name] = text
                     self._rec.set_time(TIMELINE, duration=t)
                     self._rec.log("log/planner", rr.TextLog(text, level="INFO"))
+
+    def _log_faults(self, t: float, active: tuple[str, ...]) -> None:
+        """A text line when a fault starts or ends, and the count of active faults."""
+        before = self._faults_before
+        if self._scenario.faults:
+            self._scalar("plots/faults/active", t, len(active))
+        if tuple(active) != tuple(before):
+            self._rec.set_time(TIMELINE, duration=t)
+            for label in active:
+                if label not in before:
+                    self._rec.log("log/faults", rr.TextLog(f"fault starts: {label}",
+                                                           level="WARN"))
+            for label in before:
+                if label not in active:
+                    self._rec.log("log/faults", rr.TextLog(f"fault ends: {label}",
+                                                           level="INFO"))
+        self._faults_before = tuple(active)
 
     def _log_belief(self, t: float, s: StepSnapshot) -> None:
         rec = self._rec

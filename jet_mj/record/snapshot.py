@@ -57,6 +57,7 @@ class StepSnapshot:
     detections : this step's detections.
     tracking_error_m : (n,) distance of each robot from its reference, m.
     stats : planner statistics (timings in ms, solver statuses, ...).
+    active_faults : one label per fault active at this step (``[[faults]]``).
     """
 
     t_s: float
@@ -75,6 +76,7 @@ class StepSnapshot:
     detections: tuple[DetectionRecord, ...]
     tracking_error_m: np.ndarray
     stats: dict[str, Any] = field(default_factory=dict)
+    active_faults: tuple[str, ...] = ()
 
 
 class Recorder(Protocol):

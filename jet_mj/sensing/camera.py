@@ -136,7 +136,9 @@ class Camera:
         self.clutter_rate = float(clutter_rate)
         self.backend = backend
         self._geom_owner = np.full(world.model.ngeom, -1, dtype=int)
-        for j, geoms in enumerate(np.asarray(world.target_geom_ids).reshape(world.n_targets, -1)):
+        # (m, k); with no OIs (m = 0) there is nothing to own (reshape(0, -1) would fail).
+        for j, geoms in enumerate(np.asarray(world.target_geom_ids, dtype=int)
+                                  .reshape(world.n_targets, -1) if world.n_targets else ()):
             self._geom_owner[geoms] = j
         self._renderer: mujoco.Renderer | None = None
         if backend == "rendered":
