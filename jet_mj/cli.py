@@ -42,6 +42,16 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _level(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not 0.0 < value < 1.0:
+        raise argparse.ArgumentTypeError(f"{value} must lie in the open interval (0, 1)")
+    return value
+
+
 def _video_size(text: str) -> tuple[int, int]:
     from jet_mj.record import parse_video_size  # numpy only: MuJoCo is not loaded yet
 
@@ -97,12 +107,33 @@ def build_parser() -> argparse.ArgumentParser:
                     help="planner (repeat for several; default: the scenario's)")
     mc.add_argument("--workers", type=_non_negative_int, default=1, help="parallel episodes")
     mc.add_argument("--backend", default="process", choices=("process", "ray"))
+    mc.add_argument("--ray-address", metavar="ADDR",
+                    help="Ray cluster for --backend ray: auto or host:port (default: "
+                         "RAY_ADDRESS, else a local instance with --workers CPUs)")
     mc.add_argument("--seed", type=_non_negative_int, default=0, help="root seed of the sweep")
     mc.add_argument("--duration", type=_positive_float, help="simulated seconds per run")
     mc.add_argument("--set", dest="overrides", action="append", default=[],
                     metavar="KEY=VALUE", help="override a scenario field in every run")
     mc.add_argument("--out", required=True, help="output folder (resumed if it holds runs)")
     mc.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    cal = sub.add_parser("calibrate", help="nominal 1 - alpha against the empirical horizon "
+                         "detection rate -> DIR/calibration.json, calibration.png")
+    cal.add_argument("scenario", help="a bundled scenario name or a TOML file")
+    cal.add_argument("--levels", type=_level, nargs="+", default=[0.5, 0.65, 0.8, 0.9],
+                     metavar="L", help="nominal 1 - alpha values in (0, 1) (default 0.5 0.65 "
+                                       "0.8 0.9); each runs with planner.alpha = 1 - L")
+    cal.add_argument("--runs", type=_positive_int, required=True, help="runs per level")
+    cal.add_argument("--planner", help="planner (default: the scenario's)")
+    cal.add_argument("--workers", type=_positive_int, default=1, help="parallel episodes")
+    cal.add_argument("--backend", default="process", choices=("process", "ray"))
+    cal.add_argument("--ray-address", metavar="ADDR", help="Ray cluster (see montecarlo)")
+    cal.add_argument("--seed", type=_non_negative_int, default=0, help="root seed")
+    cal.add_argument("--duration", type=_positive_float, help="simulated seconds per run")
+    cal.add_argument("--set", dest="overrides", action="append", default=[],
+                     metavar="KEY=VALUE", help="override a scenario field in every run")
+    cal.add_argument("--out", required=True, help="output folder (resumed if it holds runs)")
+    cal.add_argument("--quiet", action="store_true", help="no progress bar")
 
     study = sub.add_parser("study", help="one of the paper's studies -> DIR/study.json + figures")
     study.add_argument("name", choices=("control-authority", "multi", "covariance"))
@@ -129,6 +160,15 @@ def _writable_out(out: str) -> Path:
         return check_writable_dir(out)
     except OSError as exc:
         raise BadInput(f"--out {out!r}: not writable ({exc.strerror or exc})") from None
+
+
+def _slug(name: str) -> str:
+    """``name`` made safe as one folder name: the scenario's ``name`` is free text
+    (``../x`` or ``a/b`` must not place the default output outside ``out/``)."""
+    import re
+
+    slug = re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("._") or "scenario"
+    return slug[:80]
 
 
 def _cmd_scenarios(_: argparse.Namespace) -> int:
@@ -164,7 +204,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
                            f"{scenario.robots.count - 1})")
         # Before anything imports MuJoCo: it reads MUJOCO_GL once, at import.
         choose_gl_backend()
-    out = _writable_out(args.out or os.path.join("out", f"{scenario.name}-seed{scenario.seed}"))
+    out = _writable_out(args.out or os.path.join("out", f"{_slug(scenario.name)}-seed"
+                                                 f"{scenario.seed}"))
 
     from jet_mj.atomic_io import write_json_atomic, write_text_atomic
     from jet_mj.episode import run_episode, spawn_rngs
@@ -243,6 +284,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     print(f"{out}/metrics.json: {m['duration_s']:.1f} sim s in {m['wall_time_s']:.1f} s "
           f"({m['realtime_factor']:.1f}x real time), controller RMSE "
           f"{m['controller_rmse_m']:.3f} m")
+    print(f"digest {m['digest']}  (metrics without timings)")
     if video is not None:
         info = video.info
         print(f"{out}/video.mp4: {info['frames']} frames {info['width']}x{info['height']} at "
@@ -288,7 +330,8 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
     try:
         summary = run_montecarlo(args.scenario, runs=args.runs, planners=planners, out_dir=out,
                                  root_seed=args.seed, workers=args.workers,
-                                 backend=args.backend, overrides=overrides, progress=progress)
+                                 backend=args.backend, ray_address=args.ray_address,
+                                 overrides=overrides, progress=progress)
     finally:
         if bar is not None:
             bar.close()
@@ -298,6 +341,40 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
               f"{'n/a' if rate is None else f'{rate:.3f}'}  all tracked at end "
               f"{row['all_tracked_at_end_fraction']}  errors {row['errors']}")
     print(f"{out}/summary.json")
+    return EXIT_OK
+
+
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from jet_mj.experiments.calibration import format_table, run_calibration
+
+    overrides = list(args.overrides)
+    if args.duration is not None:
+        overrides.append(f"duration_s={args.duration}")
+    out = _writable_out(args.out)
+    bar = None
+
+    def progress(done: int, total: int) -> None:  # first called once the input is checked
+        nonlocal bar
+        if args.quiet:
+            return
+        if bar is None:
+            from tqdm import tqdm
+
+            bar = tqdm(unit="run", desc="calibrate", file=sys.stderr, total=total)
+        bar.total = total
+        bar.update(done - bar.n)
+
+    try:
+        report = run_calibration(args.scenario, levels=args.levels, runs=args.runs,
+                                 out_dir=out, root_seed=args.seed, workers=args.workers,
+                                 backend=args.backend, ray_address=args.ray_address,
+                                 planner=args.planner, overrides=overrides, progress=progress)
+    finally:
+        if bar is not None:
+            bar.close()
+    print(format_table(report))
+    print(f"{out}/calibration.json")
+    print(f"{out}/calibration.png")
     return EXIT_OK
 
 
@@ -331,6 +408,7 @@ def _cmd_validate_physics(args: argparse.Namespace) -> int:
 
 
 COMMANDS = {"scenarios": _cmd_scenarios, "run": _cmd_run, "montecarlo": _cmd_montecarlo,
+            "calibrate": _cmd_calibrate,
             "study": _cmd_study, "bench": _cmd_bench,
             "validate-physics": _cmd_validate_physics, "plot": _cmd_plot}
 

@@ -284,6 +284,10 @@ class PlannerConfig:
     alpha : chance-constraint level; the assigned robot sees its OI at ``t0 + T``
         with probability at least ``1 - alpha``.
     separation_m : NBV separation ``M`` between unassigned robots, metres.
+    chance_margin : JET plans its chance constraint at ``1 - alpha + chance_margin``, a
+        constraint tightening that absorbs what the model leaves out (controller
+        error, the bodies' keep-out, unmodelled OI accelerations); the guarantee and
+        the horizon checks stay at ``1 - alpha``. 0 is the paper.
     """
 
     name: str = "jet"
@@ -291,6 +295,7 @@ class PlannerConfig:
     horizon_s: float = 2.0
     alpha: float = 0.35
     separation_m: float = 2.0
+    chance_margin: float = 0.0
 
     def __post_init__(self) -> None:
         if self.name not in PLANNERS:
@@ -307,6 +312,10 @@ class PlannerConfig:
         if not (isinstance(self.alpha, int | float) and 0.0 < self.alpha < 1.0):
             _fail("planner.alpha", self.alpha, "must lie in the open interval (0, 1)")
         _positive("planner.separation_m", self.separation_m)
+        if not (isinstance(self.chance_margin, int | float)
+                and 0.0 <= self.chance_margin < self.alpha):
+            _fail("planner.chance_margin", self.chance_margin,
+                  f"must lie in [0, planner.alpha = {self.alpha})")
 
     @property
     def horizon_steps(self) -> int:

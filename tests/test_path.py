@@ -214,7 +214,7 @@ def test_forced_failure_falls_back_to_a_feasible_reference() -> None:
                        good.reference.sample(again.reference.times_s)[:, :2], atol=1e-9)
     assert opt.stats.as_dict() == {
         "solves": 3, "successes": 1, "failures": 2, "forced_failures": 2, "relaxed": 0,
-        "retargeted": 0, "warm_starts": 0, "fallback_previous": 1, "fallback_straight": 1}
+        "retargeted": 0, "keepout_dropped": 0, "warm_starts": 0, "fallback_previous": 1, "fallback_straight": 1}
 
 
 def test_unreachable_goal_ends_at_the_closest_reachable_point() -> None:
@@ -272,6 +272,15 @@ def test_keepout_disc_is_respected_at_every_knot() -> None:
     centre = at_t0 + t[:, None] * velocity
     assert np.min(np.hypot(*(free.knot_states[:, :2] - centre).T)) < 1e-9
     assert np.all(np.hypot(*(sol.knot_states[1:, :2] - centre[1:]).T) >= 0.4 - 1e-6)
+
+
+def test_infeasible_keepout_is_dropped_not_failed() -> None:
+    """An OI driving head-on at a robot that cannot reverse: plan without the keep-out."""
+    opt = PathOptimizer(PathParams(), LIMITS, RING)
+    body = np.array([0.45, 0.0, -0.5, 0.0, 0.4])  # 0.45 m ahead, closing at 0.5 m/s
+    sol = _solve(opt, keepout=body[None], time_to_go_s=2.0)
+    assert opt.stats.keepout_dropped == 1
+    assert sol.status in ("solved", "relaxed") and opt.stats.failures == 0
 
 
 def test_goal_just_out_of_reach_is_relaxed() -> None:

@@ -304,3 +304,14 @@ def test_multi_full(tmp_path):
     assert all(t is not None for t in doc["discovery_time_s"]), doc["discovery_time_s"]
     assert doc["separation"]["held"], doc["separation"]["violations"]
     assert doc["separation"]["solves_with_two_or_more_exploring"] > 0
+
+
+def test_oi_path_crossings_counts_side_changes_beyond_the_band() -> None:
+    oi = np.column_stack([np.linspace(0.0, 10.0, 101), np.zeros(101)])  # along +x
+    x = np.linspace(0.0, 10.0, 401)
+    weave = np.column_stack([x, 0.5 * np.sin(2 * np.pi * x / 2.0)])  # 5 periods
+    assert S.oi_path_crossings(weave, oi) == 9  # sign changes strictly inside (0, 10)
+    riding = np.column_stack([x, 0.03 * np.sin(2 * np.pi * x / 2.0)])
+    assert S.oi_path_crossings(riding, oi) == 0  # inside the 5 cm band: no side
+    left = np.column_stack([x, 0.5 + 0.3 * np.sin(x)])
+    assert S.oi_path_crossings(left, oi) == 0

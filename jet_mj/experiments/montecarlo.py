@@ -24,7 +24,7 @@ import os
 import sys
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -36,6 +36,17 @@ from jet_mj.scenario import ScenarioError, load_scenario
 
 RUNS_FILE = "runs.jsonl"
 SUMMARY_FILE = "summary.json"
+# Per-planner summary fields made of the runs' timings (machine-dependent).
+SUMMARY_TIMING_FIELDS = ("planner_ms_p50_median", "realtime_factor_median")
+
+
+def summary_without_timings(summary: dict[str, Any]) -> dict[str, Any]:
+    """``summary`` without its timing fields and its ``resume`` section: what a sweep must
+    reproduce exactly, whether it ran in one go or was killed and resumed."""
+    out = {k: v for k, v in summary.items() if k != "resume"}
+    out["planners"] = {p: {k: v for k, v in row.items() if k not in SUMMARY_TIMING_FIELDS}
+                       for p, row in summary["planners"].items()}
+    return out
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -92,34 +103,143 @@ class ResumeState:
     ----------
     done : (planner, index) -> the run's line.
     damaged : 1-based numbers of lines that could not be read.
+    reasons : line number -> why it is damaged (one line, for the report).
+    damaged_text : line number -> the damaged line as read (kept in ``runs.jsonl.damaged``).
+    unterminated : the last line is good but lacks its newline (killed between
+        the two); the file is rewritten before anything is appended to it.
     """
 
     done: dict[tuple[str, int], dict[str, Any]]
     damaged: tuple[int, ...]
+    reasons: dict[int, str] = field(default_factory=dict)
+    damaged_text: dict[int, str] = field(default_factory=dict)
+    unterminated: bool = False
+
+
+# What summarise() reads from an "ok" line's metrics, and the JSON types it needs.
+_NUMBER, _INT, _OPT_NUMBER, _BOOL_LIST = "a number", "an integer", "a number or null", \
+    "a list of booleans"
+_SUMMARY_FIELDS = {
+    "horizon_checks": _INT, "solver_failures": _INT, "solver_solves": _INT,
+    "track_losses": _INT, "track_loss_rate_per_min": _NUMBER, "cov_norm_mean_m2": _NUMBER,
+    "planner_ms_p50": _NUMBER, "realtime_factor": _NUMBER,
+    "horizon_detect_rate": _OPT_NUMBER, "all_discovered_time_s": _OPT_NUMBER,
+    "tracked_at_end": _BOOL_LIST,
+}
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _non_finite_path(obj: Any, where: str) -> str | None:
+    """Where a non-finite float hides in a parsed line (``1e999`` parses as inf)."""
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return where
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            hit = _non_finite_path(v, f"{where}.{k}")
+            if hit:
+                return hit
+    if isinstance(obj, list):
+        for k, v in enumerate(obj):
+            hit = _non_finite_path(v, f"{where}[{k}]")
+            if hit:
+                return hit
+    return None
+
+
+def _reject_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not valid in a run line")
+
+
+def check_run_line(line: str) -> tuple[dict[str, Any] | None, str | None]:
+    """Parse one ``runs.jsonl`` line: ``(row, None)`` if usable, else ``(None, why)``."""
+    try:
+        row = json.loads(line, parse_constant=_reject_constant)
+    except json.JSONDecodeError as exc:
+        body = line.rstrip()
+        if exc.pos >= len(body) or exc.msg.startswith("Unterminated string") or \
+                not body.endswith("}"):
+            return None, f"truncated JSON ({exc.msg} at column {exc.colno})"
+        return None, f"not valid JSON ({exc.msg} at column {exc.colno})"
+    except ValueError as exc:
+        return None, str(exc)
+    if not isinstance(row, dict):
+        return None, f"a JSON {type(row).__name__}, not an object"
+    hit = _non_finite_path(row, "line")
+    if hit:
+        return None, f"{hit} is not finite"
+    if not isinstance(row.get("planner"), str):
+        return None, "planner missing or not a string"
+    if not _is_int(row.get("index")) or row["index"] < 0:
+        return None, "index missing or not a non-negative integer"
+    if not _is_int(row.get("seed")):
+        return None, "seed missing or not an integer"
+    status = row.get("status")
+    if status == "error":
+        if not isinstance(row.get("error"), str):
+            return None, "status 'error' without an error message"
+        return row, None
+    if status != "ok":
+        return None, f"status {status!r}, expected 'ok' or 'error'"
+    metrics = row.get("metrics")
+    if not isinstance(metrics, dict):
+        return None, "status 'ok' without a metrics object"
+    for name, kind in _SUMMARY_FIELDS.items():
+        if name not in metrics:
+            return None, f"metrics.{name} missing"
+        v = metrics[name]
+        ok = (_is_int(v) if kind is _INT else _is_number(v) if kind is _NUMBER
+              else v is None or _is_number(v) if kind is _OPT_NUMBER
+              else isinstance(v, list) and all(isinstance(b, bool) for b in v))
+        if not ok:
+            return None, f"metrics.{name} = {v!r} is not {kind}"
+    return row, None
 
 
 def read_runs(path: Path) -> ResumeState:
-    """Read ``runs.jsonl``, separating good lines from damaged ones."""
+    """Read ``runs.jsonl``, separating good lines from damaged ones (with the reason).
+
+    A line is damaged when it is not JSON (truncated by a crash, or garbled),
+    holds NaN or infinity, lacks the run's key (planner, index, seed) or a
+    status, or is an ``ok`` line whose metrics lack what the summary reads. A
+    second line for a run already read is damaged too ("repeats line N"); the
+    first is kept.
+    """
     done: dict[tuple[str, int], dict[str, Any]] = {}
+    first_line: dict[tuple[str, int], int] = {}
     damaged: list[int] = []
+    reasons: dict[int, str] = {}
+    texts: dict[int, str] = {}
     if not path.exists():
         return ResumeState(done={}, damaged=())
-    with path.open("r", encoding="utf-8", errors="replace") as fh:
-        for number, line in enumerate(fh, start=1):
-            if not line.strip():
-                continue
-            try:
-                row = json.loads(line)
-                key = (str(row["planner"]), int(row["index"]))
-                if row.get("status") not in ("ok", "error"):
-                    raise ValueError("no status")
-                if row["status"] == "ok" and not isinstance(row.get("metrics"), dict):
-                    raise ValueError("no metrics")
-            except (ValueError, KeyError, TypeError):
-                damaged.append(number)
-                continue
-            done[key] = row
-    return ResumeState(done=done, damaged=tuple(damaged))
+    raw = path.read_bytes()
+    unterminated = bool(raw) and not raw.endswith(b"\n")
+    text = raw.decode("utf-8", errors="replace")
+    for number, line in enumerate(text.splitlines(), start=1):
+        if not line.strip():
+            continue
+        row, why = check_run_line(line)
+        if row is not None:
+            key = (row["planner"], row["index"])
+            if key in done:
+                row, why = None, f"repeats run {key} of line {first_line[key]}"
+        if row is None:
+            damaged.append(number)
+            reasons[number] = str(why)
+            texts[number] = line
+            continue
+        done[key] = row
+        first_line[key] = number
+    if damaged and damaged[-1] == len(text.splitlines()):
+        unterminated = False  # the damaged last line is dropped anyway
+    return ResumeState(done=done, damaged=tuple(damaged), reasons=reasons,
+                       damaged_text=texts, unterminated=unterminated)
 
 
 def _append_line(path: Path, row: dict[str, Any]) -> None:
@@ -133,7 +253,7 @@ def _rewrite_without_damage(path: Path, state: ResumeState) -> None:
     """Keep the good lines only (atomically), so the file reads clean afterwards."""
     from jet_mj.atomic_io import write_text_atomic
 
-    lines = [json.dumps(row, sort_keys=True) for row in state.done.values()]
+    lines = [json.dumps(row, sort_keys=True, allow_nan=False) for row in state.done.values()]
     write_text_atomic(path, "".join(line + "\n" for line in lines))
 
 
@@ -212,25 +332,54 @@ def summarise(rows: Iterable[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def _ray_map(specs: list[RunSpec], workers: int) -> Iterable[dict[str, Any]]:
+RAY_MISSING = ("--backend ray: Ray is not installed; install the extra with "
+               "pip install -e '.[ray]' (or pip install 'jet-mj[ray]')")
+
+
+def require_ray() -> None:
+    """Raise :class:`ScenarioError` (one line naming the extra) when Ray is missing."""
+    import importlib.util
+
+    if importlib.util.find_spec("ray") is None:
+        raise ScenarioError(RAY_MISSING)
+
+
+def _ray_map(specs: list[RunSpec], workers: int,
+             address: str | None = None) -> Iterable[dict[str, Any]]:
+    """Run the specs as Ray tasks, yielding each line as it finishes.
+
+    Uses a Ray instance already initialised in this process as it is; else
+    connects to ``address`` (``auto``, ``host:port``, ``ray://host:port``), or
+    ``RAY_ADDRESS``, or starts a local instance with ``workers`` CPUs (shut
+    down again at the end). Results are keyed by (planner, index), so their
+    order of arrival does not matter.
+    """
     try:
         import ray
     except ImportError:
-        raise ScenarioError("--backend ray: Ray is not installed (pip install 'jet-mj[ray]')"
-                            ) from None
+        raise ScenarioError(RAY_MISSING) from None
+    started = False
     if not ray.is_initialized():
-        ray.init(address=os.environ.get("RAY_ADDRESS"), num_cpus=None if os.environ.get(
-            "RAY_ADDRESS") else workers, log_to_driver=False)
-    remote = ray.remote(run_one)
-    pending = [remote.remote(s) for s in specs]
-    while pending:
-        ready, pending = ray.wait(pending, num_returns=1)
-        yield ray.get(ready[0])
+        address = address or os.environ.get("RAY_ADDRESS") or None
+        if address:
+            ray.init(address=address, log_to_driver=False)
+        else:
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+        started = True
+    try:
+        remote = ray.remote(num_cpus=1, max_retries=0)(run_one)
+        pending = [remote.remote(s) for s in specs]
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(ready[0])
+    finally:
+        if started:
+            ray.shutdown()
 
 
 def run_montecarlo(scenario: str, *, runs: int, planners: Sequence[str], out_dir: Path,
                    root_seed: int = 0, workers: int = 1, backend: str = "process",
-                   overrides: Sequence[str] = (),
+                   ray_address: str | None = None, overrides: Sequence[str] = (),
                    progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
     """Run (or resume) a sweep and write ``runs.jsonl`` and ``summary.json``.
 
@@ -243,6 +392,8 @@ def run_montecarlo(scenario: str, *, runs: int, planners: Sequence[str], out_dir
     root_seed : the sweep's root seed.
     workers : parallel episodes.
     backend : ``process`` or ``ray``.
+    ray_address : Ray cluster to use (``auto``, ``host:port``); default
+        ``RAY_ADDRESS``, else a local instance with ``workers`` CPUs.
     overrides : scenario overrides applied to every run.
     progress : called with (finished, total) after every run.
 
@@ -257,14 +408,26 @@ def run_montecarlo(scenario: str, *, runs: int, planners: Sequence[str], out_dir
         raise ScenarioError(f"--workers {workers}: must be at least 1")
     if backend not in ("process", "ray"):
         raise ScenarioError(f"--backend {backend!r}: must be 'process' or 'ray'")
+    if backend == "ray":
+        require_ray()
+    elif ray_address is not None:
+        raise ScenarioError(f"--ray-address {ray_address!r}: needs --backend ray")
     for planner in planners:  # fail on bad input before spending any time
         load_scenario(scenario, [*overrides, f'planner.name="{planner}"'])
     out_dir.mkdir(parents=True, exist_ok=True)
     runs_path = out_dir / RUNS_FILE
     state = read_runs(runs_path)
     if state.damaged:
+        for number in state.damaged:
+            print(f"jet-mj: {runs_path}:{number}: {state.reasons.get(number, 'damaged')}",
+                  file=sys.stderr)
         print(f"jet-mj: {runs_path}: damaged lines {list(state.damaged)} are ignored and "
-              "those runs done again", file=sys.stderr)
+              f"those runs done again (the lines are kept in {runs_path.name}.damaged)",
+              file=sys.stderr)
+        with (out_dir / f"{RUNS_FILE}.damaged").open("a", encoding="utf-8") as fh:
+            for number in state.damaged:
+                fh.write(state.damaged_text.get(number, "") + "\n")
+    if state.damaged or state.unterminated:
         _rewrite_without_damage(runs_path, state)
     seeds = child_seeds(root_seed, runs)
     specs = [RunSpec(scenario=scenario, planner=p, index=k, seed=seeds[k],
@@ -280,7 +443,7 @@ def run_montecarlo(scenario: str, *, runs: int, planners: Sequence[str], out_dir
         progress(finished, total)
     if todo:
         if backend == "ray":
-            results: Iterable[dict[str, Any]] = _ray_map(todo, workers)
+            results: Iterable[dict[str, Any]] = _ray_map(todo, workers, ray_address)
             for row in results:
                 _append_line(runs_path, row)
                 finished += 1

@@ -649,6 +649,38 @@ def point_to_polyline_distance(points: np.ndarray, polyline: np.ndarray) -> np.n
     return best
 
 
+def oi_path_crossings(robot_xy: np.ndarray, oi_xy: np.ndarray,
+                      hysteresis_m: float = 0.05) -> int:
+    """How many times the robot crosses the OI's path.
+
+    The robot's side of the path is the sign of its distance to the nearest path
+    segment, positive to the left of the OI's direction of travel there. A crossing
+    is a change from more than ``hysteresis_m`` on one side to more than
+    ``hysteresis_m`` on the other, so riding on the path does not count.
+
+    Parameters
+    ----------
+    robot_xy : (k, 2) robot positions, m.
+    oi_xy : (s, 2) the OI's path, m, in time order.
+    hysteresis_m : half-width of the band around the path that is no side, m.
+    """
+    q = np.asarray(robot_xy, dtype=float)
+    a, b = np.asarray(oi_xy, dtype=float)[:-1], np.asarray(oi_xy, dtype=float)[1:]
+    ab = b - a
+    moving = np.sum(ab * ab, axis=1) > 1e-18
+    a, ab = a[moving], ab[moving]
+    if len(a) == 0:
+        return 0
+    L2 = np.sum(ab * ab, axis=1)
+    t = np.clip(np.sum((q[:, None] - a) * ab, axis=2) / L2, 0.0, 1.0)
+    rel = q[:, None] - (a + t[..., None] * ab)
+    k = np.argmin(np.hypot(rel[..., 0], rel[..., 1]), axis=1)
+    r, d = rel[np.arange(len(q)), k], ab[k]
+    signed = np.sign(d[:, 0] * r[:, 1] - d[:, 1] * r[:, 0]) * np.hypot(r[:, 0], r[:, 1])
+    sides = np.sign(signed[np.abs(signed) > hysteresis_m])
+    return int(np.count_nonzero(np.diff(sides) != 0))
+
+
 # ===========================================================================
 # Study 1: exploration as a function of control authority
 # ===========================================================================
@@ -880,6 +912,8 @@ def _authority_metrics(res: Any, rec: _PlanRecorder, excess: float, oi_speed: fl
         "robot_max_speed_m_s": sc.robots.max_speed_m_s,
         "oi_speed_m_s": oi_speed,
         "mean_distance_to_oi_path_m": float(to_path.mean()),
+        "oi_path_crossings": oi_path_crossings(rxy, oxy),
+        "horizons": float(t[-1] / sc.planner.horizon_s),
         "max_distance_to_oi_path_m": float(to_path.max()),
         "mean_distance_to_oi_m": float(same_time.mean()),
         "max_distance_to_oi_m": float(same_time.max()),

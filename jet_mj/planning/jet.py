@@ -104,7 +104,9 @@ class JetPlanner:
         self.model = ConstantVelocityModel.from_scenario(scenario)
         # After pruning a robot rarely keeps more than 64 terms; larger counts get
         # their own (cached) NLP, a power of two.
-        self.nbv = NBVSolver(self.detector, NBVParams.from_config(pc, min_terms=64))
+        # The NBV plans at 1 - alpha + chance_margin (constraint tightening).
+        self.nbv = NBVSolver(self.detector, NBVParams.from_config(
+            pc, min_terms=64, alpha=pc.alpha - pc.chance_margin))
         n = scenario.robots.count
         self.paths = [PathOptimizer(self.params.path, self.limits, self.detector)
                       for _ in range(n)]
@@ -126,13 +128,16 @@ class JetPlanner:
         reach_s = time_left_s
         if self._nbv is None:  # first solve: the team is at rest
             reach_s = max(time_left_s - self.params.startup_s, 0.0)
+        # A heading-dependent camera needs discs that allow every terminal heading.
         discs = reachable_discs(poses, reach_s,
                                 max_speed_m_s=frac * self.limits.max_speed_m_s,
-                                max_turn_rate_rad_s=frac * self.limits.max_turn_rate_rad_s)
+                                max_turn_rate_rad_s=frac * self.limits.max_turn_rate_rad_s,
+                                any_heading=not self.nbv.invariant)
         active = info.active_mask()
         # A failed robot reaches only where it is (radius 0: the NBV fixes it there).
         discs = tuple(d if active[i] else reachable_disc(poses[i], 0.0, max_speed_m_s=1.0,
-                                                         max_turn_rate_rad_s=1.0)
+                                                         max_turn_rate_rad_s=1.0,
+                                                         any_heading=not self.nbv.invariant)
                       for i, d in enumerate(discs))
         targets = predict_tracks(info.tracks, self.model, time_left_s)
         assignment = assign(discs, targets, cost=self.params.assignment_cost,

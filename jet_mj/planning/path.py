@@ -323,7 +323,8 @@ class PathStats:
     ``solves`` counts calls; each ends as one of ``successes``, ``relaxed``,
     ``retargeted`` or ``failures`` (the NLP did not deliver: solver failure, forced
     failure, exception), and each failure as exactly one of ``fallback_previous``
-    and ``fallback_straight``.
+    and ``fallback_straight``. ``keepout_dropped`` counts solves re-run without the
+    keep-out discs after they made the problem infeasible.
     """
 
     solves: int = 0
@@ -332,6 +333,7 @@ class PathStats:
     forced_failures: int = 0
     relaxed: int = 0
     retargeted: int = 0
+    keepout_dropped: int = 0
     warm_starts: int = 0
     fallback_previous: int = 0
     fallback_straight: int = 0
@@ -821,10 +823,25 @@ class PathOptimizer:
                                                             self._v_max, self._omega_max),
                                                  goal), 0.0, 0.0))
                 solver = self._solver_cold
+            attempts = [(solver, par, *g) for g in guesses]
+            keep = par[self._par_keep:].reshape(-1, 5)
+            if np.any(keep[:, 4] > 0):
+                # An OI driving at a robot that cannot reverse can make the keep-out
+                # infeasible: then plan without it (the collision guard still acts).
+                inert = par.copy()
+                inert[self._par_keep:] = self._keepout_params(start, time_to_go_s, None)
+                straight = _turn_then_drive(start, goal, time_to_go_s, n, self._v_max,
+                                            self._omega_max)
+                attempts.append((self._solver_cold, inert, self._pack_w(*straight, goal),
+                                 0.0, 0.0))
             best = None
-            for x0, lam_x, lam_g in guesses:
+            for k_try, (solver, par_try, x0, lam_x, lam_g) in enumerate(attempts):
+                if best is not None and k_try >= len(guesses):
+                    break  # the keep-out was feasible
+                if k_try == len(guesses):
+                    self.stats.keepout_dropped += 1
                 try:
-                    out = solver(x0=np.clip(x0, lbx, ubx), p=par, lbx=lbx, ubx=ubx,
+                    out = solver(x0=np.clip(x0, lbx, ubx), p=par_try, lbx=lbx, ubx=ubx,
                                  lbg=self._lbg, ubg=self._ubg, lam_x0=lam_x, lam_g0=lam_g)
                     st = solver.stats()
                     iters += int(st.get("iter_count", 0))

@@ -1,0 +1,230 @@
+"""Calibration of the chance constraint: nominal ``1 - alpha`` against physics.
+
+For each nominal level ``L`` the closed loop runs in physics with
+``planner.alpha = 1 - L`` through the Monte Carlo machinery
+(:func:`jet_mj.experiments.montecarlo.run_montecarlo`), one sweep per level in
+``DIR/level-<L>/`` (its own ``runs.jsonl`` and ``summary.json``, resumable).
+Every level uses the same child seeds, so the levels are paired.
+
+The empirical level is the *pooled* horizon detection rate: the detections
+at the horizon checks of every run, divided by the number of checks
+(``sum(hits) / sum(horizon_checks)``), with its 95 % Wilson interval. The
+Wilson interval treats the checks as independent Bernoulli trials; checks of
+one run share a robot, a track and a trajectory, so it is an optimistic
+(narrow) interval, and ``calibration.json`` also gives the run-clustered one
+(the ratio estimator's linearised standard error over runs).
+
+``DIR/calibration.json`` holds one row per level, ``DIR/calibration.png``
+the plot (nominal against empirical, the diagonal, the Wilson bars).
+
+The scenario (with the overrides, before the per-level alpha) is written
+once to ``DIR/scenario.toml`` and every level runs from that file, so a
+bundled scenario edited while a long calibration runs cannot mix two
+scenarios in one result; resuming with a scenario that has changed since is
+refused.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from jet_mj.atomic_io import write_json_atomic
+from jet_mj.experiments.montecarlo import RUNS_FILE, read_runs, run_montecarlo, wilson_interval
+from jet_mj.scenario import ScenarioError, load_scenario
+
+CALIBRATION_FILE = "calibration.json"
+CALIBRATION_PLOT = "calibration.png"
+SCENARIO_SNAPSHOT = "scenario.toml"
+DEFAULT_LEVELS = (0.5, 0.65, 0.8, 0.9)
+
+
+def level_dir_name(level: float) -> str:
+    """``level-0.65``: the sub-folder of one nominal level."""
+    return f"level-{level:g}"
+
+
+def alpha_for(level: float) -> float:
+    """``1 - level`` without the binary noise (``1 - 0.65`` is 0.35000000000000003)."""
+    return round(1.0 - level, 12)
+
+
+def check_levels(levels: Sequence[float]) -> list[float]:
+    """Validate and sort the nominal levels; raises :class:`ScenarioError` naming ``--levels``."""
+    if not levels:
+        raise ScenarioError("--levels: give at least one level in (0, 1)")
+    out: list[float] = []
+    for level in levels:
+        if not (isinstance(level, int | float) and math.isfinite(level) and 0.0 < level < 1.0):
+            raise ScenarioError(f"--levels {level}: each level must lie in the open interval "
+                                "(0, 1)")
+        if any(abs(level - seen) < 1e-12 for seen in out):
+            raise ScenarioError(f"--levels {level}: given twice")
+        out.append(float(level))
+    return sorted(out)
+
+
+def _run_clustered_se(hits: Sequence[int], checks: Sequence[int]) -> float | None:
+    """Standard error of ``sum(hits) / sum(checks)`` from the run-to-run spread."""
+    pairs = [(h, c) for h, c in zip(hits, checks, strict=True) if c > 0]
+    n = len(pairs)
+    if n < 2:
+        return None
+    total_c = sum(c for _, c in pairs)
+    rate = sum(h for h, _ in pairs) / total_c
+    cbar = total_c / n
+    resid_sq = sum(((h - rate * c) / cbar) ** 2 for h, c in pairs)
+    return math.sqrt(resid_sq / (n * (n - 1)))
+
+
+def _level_row(level: float, planner: str, rows: list[dict[str, Any]]) -> dict[str, Any]:
+    ok = [r["metrics"] for r in rows if r["status"] == "ok"]
+    hits = [round(m["horizon_detect_rate"] * m["horizon_checks"]) if m["horizon_checks"] else 0
+            for m in ok]
+    checks = [int(m["horizon_checks"]) for m in ok]
+    n_hits, n_checks = sum(hits), sum(checks)
+    lo, hi = wilson_interval(n_hits, n_checks)
+    rate = n_hits / n_checks if n_checks else None
+    se = _run_clustered_se(hits, checks)
+    return {
+        "nominal": level,
+        "alpha": alpha_for(level),
+        "planner": planner,
+        "runs": len(rows),
+        "errors": len(rows) - len(ok),
+        "horizon_hits": n_hits,
+        "horizon_checks": n_checks,
+        "empirical": rate,
+        "wilson_ci95": [lo, hi] if n_checks else [None, None],
+        "run_clustered_se": se,
+        "run_clustered_ci95": ([rate - 1.959964 * se, rate + 1.959964 * se]
+                               if rate is not None and se is not None else [None, None]),
+        "nominal_inside_wilson": (bool(lo <= level <= hi) if n_checks else None),
+        "per_run_hits": hits,
+        "per_run_checks": checks,
+        "constraint_slack_min": min((m["constraint_slack_min"] for m in ok
+                                     if m["constraint_slack_min"] is not None), default=None),
+        "hybrid_fallbacks": sum(int(m["hybrid_fallbacks"]) for m in ok),
+    }
+
+
+def plot_calibration(rows: Sequence[dict[str, Any]], *, title: str = ""):
+    """Nominal ``1 - alpha`` against the empirical horizon detection rate."""
+    from jet_mj.record.figures import new_figure
+
+    fig = new_figure(5.0, 4.2)
+    ax = fig.add_subplot(1, 1, 1)
+    ax.plot([0, 1], [0, 1], color="0.5", ls="--", lw=1, label="empirical = nominal")
+    xs = [r["nominal"] for r in rows if r["empirical"] is not None]
+    ys = [r["empirical"] for r in rows if r["empirical"] is not None]
+    lo = [r["empirical"] - r["wilson_ci95"][0] for r in rows if r["empirical"] is not None]
+    hi = [r["wilson_ci95"][1] - r["empirical"] for r in rows if r["empirical"] is not None]
+    ax.errorbar(xs, ys, yerr=[lo, hi], fmt="o-", color="C0", capsize=4, lw=1.5,
+                label="pooled horizon detection rate\n(95 % Wilson interval)")
+    for r in rows:
+        if r["empirical"] is not None:
+            ax.annotate(f"{r['horizon_checks']}", (r["nominal"], r["empirical"]),
+                        textcoords="offset points", xytext=(6, -12), fontsize=7, color="0.3")
+    nominal = [r["nominal"] for r in rows] or [0.5]
+    ax.set_xlim(max(0.0, min(nominal) - 0.1), min(1.0, max(nominal) + 0.1))
+    ax.set_ylim(0.0, 1.02)
+    ax.set_xlabel("nominal 1 - alpha")
+    ax.set_ylabel("empirical P(detect at t = kT)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    if title:
+        ax.set_title(title, fontsize=9)
+    return fig
+
+
+def run_calibration(scenario: str, *, levels: Sequence[float], runs: int, out_dir: Path,
+                    root_seed: int = 0, workers: int = 1, backend: str = "process",
+                    ray_address: str | None = None, planner: str | None = None,
+                    overrides: Sequence[str] = (),
+                    progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+    """Run (or resume) one Monte Carlo sweep per level; write the JSON and the plot.
+
+    Parameters
+    ----------
+    scenario : bundled name or path.
+    levels : nominal ``1 - alpha`` values in (0, 1).
+    runs : episodes per level.
+    out_dir : output folder; ``out_dir/level-<L>/`` holds each level's sweep.
+    root_seed, workers, backend, ray_address : as for :func:`run_montecarlo`.
+    planner : planner name (default: the scenario's).
+    overrides : scenario overrides for every run (``planner.alpha`` is set per level).
+    progress : called with (finished, total) over all levels.
+
+    Returns
+    -------
+    The calibration report (also ``out_dir / calibration.json``).
+    """
+    levels = check_levels(levels)
+    if runs < 1:
+        raise ScenarioError(f"--runs {runs}: must be at least 1")
+    if any(o.split("=", 1)[0].strip() == "planner.alpha" for o in overrides):
+        raise ScenarioError("--set planner.alpha: calibrate sets it from --levels")
+    from jet_mj.atomic_io import write_text_atomic
+    from jet_mj.scenario import dump_scenario
+
+    base = load_scenario(scenario, list(overrides))
+    name = planner or base.planner.name
+    for level in levels:  # every level's scenario must load before anything runs
+        load_scenario(scenario, [*overrides, f"planner.alpha={alpha_for(level)}",
+                                 f'planner.name="{name}"'])
+    out_dir.mkdir(parents=True, exist_ok=True)
+    snapshot = out_dir / SCENARIO_SNAPSHOT
+    text = dump_scenario(base)
+    if snapshot.exists() and snapshot.read_text(encoding="utf-8") != text:
+        raise ScenarioError(f"{snapshot}: {scenario!r} with these options differs from the "
+                            "scenario this calibration started with; use another --out")
+    if not snapshot.exists():
+        write_text_atomic(snapshot, text)
+    total = runs * len(levels)
+    report_rows = []
+    for i, level in enumerate(levels):
+        offset = i * runs
+
+        def level_progress(done: int, _total: int, offset: int = offset) -> None:
+            if progress is not None:
+                progress(offset + done, total)
+
+        level_out = out_dir / level_dir_name(level)
+        run_montecarlo(str(snapshot), runs=runs, planners=[name], out_dir=level_out,
+                       root_seed=root_seed, workers=workers, backend=backend,
+                       ray_address=ray_address, overrides=[f"planner.alpha={alpha_for(level)}"],
+                       progress=level_progress)
+        state = read_runs(level_out / RUNS_FILE)
+        rows = [state.done[(name, k)] for k in range(runs) if (name, k) in state.done]
+        report_rows.append(_level_row(level, name, rows))
+    from jet_mj.experiments.regression import code_version
+
+    report = {"scenario": scenario, "scenario_file": str(snapshot), "planner": name,
+              "runs_per_level": runs, "root_seed": root_seed, "overrides": list(overrides),
+              "code": code_version(),
+              "empirical_definition": "sum of horizon detections / sum of horizon_checks, "
+                                      "pooled over the runs of a level",
+              "levels": report_rows}
+    write_json_atomic(out_dir / CALIBRATION_FILE, report)
+    from jet_mj.record.figures import save_figure
+
+    fig = plot_calibration(report_rows, title=f"{scenario}, {name}, {runs} runs per level")
+    save_figure(fig, out_dir / Path(CALIBRATION_PLOT).stem, formats=("png",))
+    return report
+
+
+def format_table(report: dict[str, Any]) -> str:
+    """The calibration as a markdown table."""
+    lines = ["| nominal 1 - alpha | empirical (pooled) | 95 % Wilson | run-clustered 95 % | "
+             "checks | runs |", "|---|---|---|---|---|---|"]
+    for r in report["levels"]:
+        emp = "n/a" if r["empirical"] is None else f"{r['empirical']:.3f}"
+        wil = ("n/a" if r["empirical"] is None
+               else f"[{r['wilson_ci95'][0]:.3f}, {r['wilson_ci95'][1]:.3f}]")
+        clu = ("n/a" if r["run_clustered_ci95"][0] is None
+               else f"[{r['run_clustered_ci95'][0]:.3f}, {r['run_clustered_ci95'][1]:.3f}]")
+        lines.append(f"| {r['nominal']:g} | {emp} | {wil} | {clu} | {r['horizon_checks']} | "
+                     f"{r['runs']} ({r['errors']} errors) |")
+    return "\n".join(lines)

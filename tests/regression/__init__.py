@@ -1,0 +1,1 @@
+"""Regression tests on tracking-loss rates against tests/golden/ (see README)."""

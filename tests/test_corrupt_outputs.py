@@ -1,0 +1,210 @@
+"""Damaged outputs: runs.jsonl lines and metrics.json files that are truncated or corrupt.
+
+A Monte Carlo resume reports every damaged ``runs.jsonl`` line as
+``file:line: why``, moves it to ``runs.jsonl.damaged``, and runs what it held
+again (the run's key is missing from the good lines, so it is to do): it
+neither crashes nor skips a run. ``metrics.json`` is never read back by the
+package itself (plot reads ``trajectory.npz``, the studies and sweeps keep
+their results in memory and in ``runs.jsonl``); :func:`jet_mj.metrics.load_metrics`
+is the one reader (used by the determinism tests), and it refuses a damaged
+file with a one-line reason.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from jet_mj.cli import main
+from jet_mj.experiments.montecarlo import read_runs, run_montecarlo, summary_without_timings
+from jet_mj.metrics import MetricsFileError, deterministic_part, load_metrics, metrics_digest
+
+QUICK = ["duration_s=0.5"]
+RUNS = 3
+
+
+@pytest.fixture(scope="module")
+def clean_sweep(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """An uninterrupted 3-run placeholder sweep (0.5 s each)."""
+    out = tmp_path_factory.mktemp("clean")
+    run_montecarlo("paper-multi", runs=RUNS, planners=["placeholder"], out_dir=out,
+                   overrides=QUICK)
+    return out
+
+
+def _copy(src: Path, dst: Path) -> Path:
+    shutil.copytree(src, dst)
+    return dst
+
+
+def _lines(out: Path) -> list[str]:
+    return (out / "runs.jsonl").read_text().splitlines()
+
+
+def _mutate_metrics(line: str, fn) -> str:
+    row = json.loads(line)
+    fn(row)
+    return json.dumps(row, sort_keys=True)
+
+
+# (id, how line 2 is damaged, what the reason must say)
+DAMAGE = [
+    ("truncated", lambda s: s[: len(s) // 2], "truncated JSON"),
+    ("garbled", lambda s: s[:40] + "\x00\xff}{" + s[44:], "not valid JSON"),
+    ("nan", lambda s: s.replace('"horizon_checks": ', '"horizon_checks": NaN, "x": ', 1),
+     "NaN is not valid"),
+    ("overflow", lambda s: _mutate_metrics(s, lambda r: r["metrics"].update(
+        cov_norm_mean_m2="@@")).replace('"@@"', "1e999"), "not finite"),
+    ("missing metric", lambda s: _mutate_metrics(s, lambda r: r["metrics"].pop(
+        "horizon_checks")), "metrics.horizon_checks missing"),
+    ("wrong type", lambda s: _mutate_metrics(s, lambda r: r["metrics"].update(
+        horizon_checks="7")), "metrics.horizon_checks = '7' is not an integer"),
+    ("bad status", lambda s: _mutate_metrics(s, lambda r: r.update(status="running")),
+     "status 'running'"),
+    ("no seed", lambda s: _mutate_metrics(s, lambda r: r.pop("seed")), "seed missing"),
+    ("no metrics", lambda s: _mutate_metrics(s, lambda r: r.pop("metrics")),
+     "without a metrics object"),
+    ("array", lambda s: "[" + s + "]", "not an object"),
+]
+
+
+@pytest.mark.parametrize(("why", "damage", "needle"), DAMAGE, ids=[d[0] for d in DAMAGE])
+def test_each_kind_of_damaged_line_is_found_with_its_reason(
+        why: str, damage, needle: str, clean_sweep: Path, tmp_path: Path) -> None:
+    out = _copy(clean_sweep, tmp_path / "mc")
+    lines = _lines(out)
+    lines[1] = damage(lines[1])
+    (out / "runs.jsonl").write_text("\n".join(lines) + "\n")
+    state = read_runs(out / "runs.jsonl")
+    assert state.damaged == (2,)
+    assert needle in state.reasons[2], state.reasons
+    assert len(state.done) == RUNS - 1
+
+
+def test_a_repeated_run_line_is_reported_and_the_first_kept(clean_sweep: Path,
+                                                            tmp_path: Path) -> None:
+    out = _copy(clean_sweep, tmp_path / "mc")
+    lines = _lines(out)
+    edited = _mutate_metrics(lines[0], lambda r: r["metrics"].update(track_losses=99))
+    (out / "runs.jsonl").write_text("\n".join([*lines, edited]) + "\n")
+    state = read_runs(out / "runs.jsonl")
+    assert state.damaged == (RUNS + 1,)
+    assert "repeats run" in state.reasons[RUNS + 1] and "line 1" in state.reasons[RUNS + 1]
+    key = (json.loads(lines[0])["planner"], json.loads(lines[0])["index"])
+    assert state.done[key] == json.loads(lines[0])
+
+
+def test_resume_reports_file_line_and_reason_and_reruns_the_damaged_runs(
+        clean_sweep: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = _copy(clean_sweep, tmp_path / "mc")
+    reference = json.loads((clean_sweep / "summary.json").read_text())
+    lines = _lines(out)
+    lost = {json.loads(lines[0])["index"], json.loads(lines[2])["index"]}
+    lines[0] = _mutate_metrics(lines[0], lambda r: r["metrics"].pop("tracked_at_end"))
+    lines[2] = lines[2][:-7]  # a crash mid-write
+    (out / "runs.jsonl").write_text("\n".join(lines))  # and no final newline
+    summary = run_montecarlo("paper-multi", runs=RUNS, planners=["placeholder"], out_dir=out,
+                             overrides=QUICK)
+    err = capsys.readouterr().err
+    runs_path = out / "runs.jsonl"
+    assert f"{runs_path}:1: metrics.tracked_at_end missing" in err
+    assert f"{runs_path}:3: truncated JSON" in err
+    assert summary["resume"] == {"reused_runs": RUNS - 2, "damaged_lines": [1, 3]}
+    # The damaged lines are kept aside, the file reads clean and holds every run once.
+    kept = (out / "runs.jsonl.damaged").read_text().splitlines()
+    assert kept == [lines[0], lines[2]]
+    state = read_runs(runs_path)
+    assert state.damaged == () and not state.unterminated
+    assert sorted(k[1] for k in state.done) == list(range(RUNS))
+    redone = {k[1]: r for k, r in state.done.items() if k[1] in lost}
+    original = {json.loads(x)["index"]: json.loads(x) for x in _lines(clean_sweep)}
+    for index, row in redone.items():
+        assert deterministic_part(row["metrics"]) == deterministic_part(
+            original[index]["metrics"])
+    assert summary_without_timings(summary) == summary_without_timings(reference)
+
+
+def test_a_good_last_line_without_its_newline_is_kept_and_the_file_repaired(
+        clean_sweep: Path, tmp_path: Path) -> None:
+    """Killed between the JSON and the newline: the run is done, the next append is safe."""
+    out = _copy(clean_sweep, tmp_path / "mc")
+    text = (out / "runs.jsonl").read_text()
+    (out / "runs.jsonl").write_text(text.rstrip("\n"))
+    state = read_runs(out / "runs.jsonl")
+    assert state.damaged == () and state.unterminated and len(state.done) == RUNS
+    summary = run_montecarlo("paper-multi", runs=RUNS + 1, planners=["placeholder"],
+                             out_dir=out, overrides=QUICK)
+    assert summary["resume"]["reused_runs"] == RUNS
+    again = read_runs(out / "runs.jsonl")
+    assert again.damaged == () and len(again.done) == RUNS + 1
+
+
+# --- metrics.json ----------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def metrics_text(clean_sweep: Path) -> str:
+    row = json.loads(_lines(clean_sweep)[0])
+    return json.dumps(row["metrics"], indent=2, sort_keys=True) + "\n"
+
+
+BAD_METRICS = [
+    ("empty", lambda s: "", "empty file"),
+    ("truncated", lambda s: s[: len(s) // 3], "truncated"),
+    ("not json", lambda s: "metrics: " + s, "not valid JSON"),
+    ("nan", lambda s: s.replace('"track_losses": 0', '"track_losses": NaN'),
+     "NaN is not allowed"),
+    ("array", lambda s: "[" + s + "]", "expected a JSON object"),
+    ("edited", lambda s: s.replace('"track_losses": 0', '"track_losses": 5'),
+     "does not match the contents"),
+    ("unknown name", lambda s: s.replace("{", '{"bogus": 1,', 1), "undefined names ['bogus']"),
+    ("missing name", lambda s: s.replace('  "track_losses": 0,\n', ""),
+     "missing names ['track_losses']"),
+]
+
+
+@pytest.mark.parametrize(("why", "damage", "needle"), BAD_METRICS,
+                         ids=[b[0] for b in BAD_METRICS])
+def test_a_damaged_metrics_json_is_refused_with_its_reason(
+        why: str, damage, needle: str, metrics_text: str, tmp_path: Path) -> None:
+    assert '"track_losses": 0' in metrics_text  # the edits below rely on it
+    path = tmp_path / "metrics.json"
+    path.write_text(damage(metrics_text))
+    with pytest.raises(MetricsFileError) as info:
+        load_metrics(path)
+    msg = str(info.value)
+    assert str(path) in msg and needle in msg and len(msg.splitlines()) == 1, msg
+
+
+def test_truncated_metrics_json_names_line_and_column(metrics_text: str, tmp_path: Path) -> None:
+    path = tmp_path / "metrics.json"
+    cut = metrics_text[: len(metrics_text) // 2]
+    path.write_text(cut)
+    with pytest.raises(MetricsFileError, match=rf"{path}:\d+:\d+: truncated"):
+        load_metrics(path)
+
+
+def test_a_good_metrics_json_loads_and_its_digest_checks(metrics_text: str,
+                                                         tmp_path: Path) -> None:
+    path = tmp_path / "metrics.json"
+    path.write_text(metrics_text)
+    values = load_metrics(path)
+    assert values["digest"] == metrics_digest(values)
+    assert load_metrics(path) == json.loads(metrics_text)
+
+
+def test_run_replaces_a_corrupt_metrics_json_in_its_folder(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A stale, truncated metrics.json in --out is never read; the new one replaces it whole."""
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "metrics.json").write_text('{"schema_version": 1, "scen')
+    assert main(["run", "paper-multi", "--planner", "placeholder", "--duration", "0.5",
+                 "--out", str(out), "--quiet", "--no-rerun"]) == 0
+    stdout = capsys.readouterr().out
+    values = load_metrics(out / "metrics.json")
+    assert f"digest {values['digest']}  (metrics without timings)" in stdout
+    assert not list(out.glob(".*.tmp"))
