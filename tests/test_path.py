@@ -214,7 +214,8 @@ def test_forced_failure_falls_back_to_a_feasible_reference() -> None:
                        good.reference.sample(again.reference.times_s)[:, :2], atol=1e-9)
     assert opt.stats.as_dict() == {
         "solves": 3, "successes": 1, "failures": 2, "forced_failures": 2, "relaxed": 0,
-        "retargeted": 0, "keepout_dropped": 0, "warm_starts": 0, "fallback_previous": 1, "fallback_straight": 1}
+        "retargeted": 0, "keepout_dropped": 0, "warm_starts": 0, "fallback_previous": 1,
+        "fallback_straight": 1}
 
 
 def test_unreachable_goal_ends_at_the_closest_reachable_point() -> None:
