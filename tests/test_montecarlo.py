@@ -98,13 +98,19 @@ def test_jet_closed_loop_detection_and_solvers(jet_sweep: dict) -> None:
 
 
 @pytest.mark.slow
+def test_jet_closed_loop_tracking_at_end(jet_sweep: dict) -> None:
+    """Every OI tracked at the end in >= 90 % of runs."""
+    assert jet_sweep["all_tracked_at_end_fraction"] >= 0.9
+
+
+@pytest.mark.slow
 # strict: the runs are seeded and deterministic, so a pass means the README is stale.
 @pytest.mark.xfail(strict=True, reason=(
-    "acceptance items not met yet, measured on these 20 seeds: every OI tracked at the end "
-    "in 85 % of runs (needs 90 %), median time to discover all 21.85 s (needs <= 20 s); "
-    "see README, 'Planner comparison'"))
-def test_jet_closed_loop_tracking_and_discovery(jet_sweep: dict) -> None:
-    """Every OI tracked at the end in >= 90 % of runs; median discovery of all <= 20 s."""
-    assert jet_sweep["all_tracked_at_end_fraction"] >= 0.9
+    "acceptance item not met, measured on these 20 seeds: median time to discover all OIs "
+    "20.75 s (needs <= 20 s) with planner.chance_margin = 0.1; without the margin it is "
+    "18.25 s but the horizon detection rate falls to 0.574 (needs >= 0.60); see README, "
+    "'Planner comparison'"))
+def test_jet_closed_loop_discovery(jet_sweep: dict) -> None:
+    """Median time to discover every OI <= 20 s."""
     assert jet_sweep["all_discovered_time_s_median"] is not None
     assert jet_sweep["all_discovered_time_s_median"] <= 20.0

@@ -281,10 +281,10 @@ def test_multi_quick(tmp_path):
 # strict: the runs are seeded and deterministic, so a pass means the README is stale.
 @pytest.mark.xfail(strict=True, reason=(
     "known disagreement with the paper's Fig. SingleRobot, measured 60 s runs: mean distance "
-    "to the OI path 0.243 / 0.130 / 0.221 m and prior mass swept 0.469 / 0.595 / 0.530 at "
-    "0.3 / 0.8 / 2.3 m/s excess authority do not grow, and only 2.3 m/s visits the peak: "
-    "the robot drives into the OI (no collision avoidance) and the path OCP has no "
-    "acceleration limit (docs/studies.md)"))
+    "to the OI path 0.274 / 0.323 / 2.192 m and prior mass swept 0.480 / 0.468 / 0.287 at "
+    "0.3 / 0.8 / 2.3 m/s excess authority; the mass does not grow and no run visits the peak; "
+    "at 2.3 m/s the robot loses its OI (the path OCP has no acceleration limit; "
+    "docs/studies.md)"))
 def test_control_authority_full_claims(tmp_path):
     doc = S.run_study("control-authority", tmp_path)
     runs = sorted(doc["runs"], key=lambda r: r["excess_authority_m_s"])
