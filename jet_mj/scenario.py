@@ -287,7 +287,9 @@ class PlannerConfig:
     chance_margin : JET plans its chance constraint at ``1 - alpha + chance_margin``, a
         constraint tightening that absorbs what the model leaves out (controller
         error, the bodies' keep-out, unmodelled OI accelerations); the guarantee and
-        the horizon checks stay at ``1 - alpha``. 0 is the paper.
+        the horizon checks stay at ``1 - alpha``. 0 is the paper. The margin used is
+        at most ``alpha / 2``, so the planned level stays below 1 whatever alpha is
+        (``jet-mj calibrate`` sweeps alpha with the scenario's margin).
     """
 
     name: str = "jet"
@@ -313,9 +315,8 @@ class PlannerConfig:
             _fail("planner.alpha", self.alpha, "must lie in the open interval (0, 1)")
         _positive("planner.separation_m", self.separation_m)
         if not (isinstance(self.chance_margin, int | float)
-                and 0.0 <= self.chance_margin < self.alpha):
-            _fail("planner.chance_margin", self.chance_margin,
-                  f"must lie in [0, planner.alpha = {self.alpha})")
+                and 0.0 <= self.chance_margin < 1.0):
+            _fail("planner.chance_margin", self.chance_margin, "must lie in [0, 1)")
 
     @property
     def horizon_steps(self) -> int:

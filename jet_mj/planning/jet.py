@@ -104,9 +104,9 @@ class JetPlanner:
         self.model = ConstantVelocityModel.from_scenario(scenario)
         # After pruning a robot rarely keeps more than 64 terms; larger counts get
         # their own (cached) NLP, a power of two.
-        # The NBV plans at 1 - alpha + chance_margin (constraint tightening).
+        # The NBV plans at 1 - alpha + margin (constraint tightening), below 1.
         self.nbv = NBVSolver(self.detector, NBVParams.from_config(
-            pc, min_terms=64, alpha=pc.alpha - pc.chance_margin))
+            pc, min_terms=64, alpha=pc.alpha - min(pc.chance_margin, 0.5 * pc.alpha)))
         n = scenario.robots.count
         self.paths = [PathOptimizer(self.params.path, self.limits, self.detector)
                       for _ in range(n)]
