@@ -177,7 +177,9 @@ def run_calibration(scenario: str, *, levels: Sequence[float], runs: int, out_di
     out_dir.mkdir(parents=True, exist_ok=True)
     snapshot = out_dir / SCENARIO_SNAPSHOT
     text = dump_scenario(base)
-    if snapshot.exists() and snapshot.read_text(encoding="utf-8") != text:
+    # Compared as scenarios, not as text: a field added to the schema since (at
+    # its default) is the same scenario.
+    if snapshot.exists() and load_scenario(str(snapshot)) != base:
         raise ScenarioError(f"{snapshot}: {scenario!r} with these options differs from the "
                             "scenario this calibration started with; use another --out")
     if not snapshot.exists():
