@@ -995,10 +995,10 @@ def _recording(rec: _Recording) -> Iterator[None]:
         rec.plans.append(out)
         return out
 
-    def update(self: Any, time_s: float, measurements: list) -> Any:
-        rec.beliefs.append((copy.deepcopy(self), time_s, list(measurements)))
+    def update(self: Any, time_s: float, measurements: list, sensing: Any = None) -> Any:
+        rec.beliefs.append((copy.deepcopy(self), time_s, list(measurements), sensing))
         tic = time.perf_counter()
-        out = orig_update(self, time_s, measurements)
+        out = orig_update(self, time_s, measurements, sensing)
         rec.live_update_ms.append(1e3 * (time.perf_counter() - tic))
         return out
 
@@ -1047,10 +1047,10 @@ def _replay(rec: _Recording, reps: int) -> dict[str, list[float]]:
         planner = copy.copy(rec.template)
         for p in planner.paths:
             p.reset()
-        for info, (belief0, t_s, meas) in zip(rec.infos, rec.beliefs, strict=True):
+        for info, (belief0, t_s, meas, sensing) in zip(rec.infos, rec.beliefs, strict=True):
             belief = copy.deepcopy(belief0)
             tic = time.perf_counter()
-            belief.update(t_s, meas)
+            belief.update(t_s, meas, sensing)
             update_ms.append(1e3 * (time.perf_counter() - tic))
             tic, cpu = time.perf_counter(), time.process_time()
             out = planner.plan(info)
