@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from jet_mj.cli import main
+from jet_mj.experiments.comparison import COMPARISON_MD, COMPARISON_PNG, write_comparison
 from jet_mj.experiments.montecarlo import (
     child_seeds,
     read_runs,
@@ -76,6 +77,79 @@ def test_cli_montecarlo_and_bad_input(tmp_path: Path, capsys: pytest.CaptureFixt
     assert main(["montecarlo", "paper-single", "--runs", "2", "--planner", "jte",
                  "--out", str(out), "--quiet"]) == 2
     assert "planner.name" in capsys.readouterr().err
+
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def _table_rows(md: str) -> dict[str, list[str]]:
+    """planner -> its cells, from the markdown table's body rows."""
+    rows = [line.strip("|").split(" | ") for line in md.splitlines() if line.startswith("| `")]
+    return {cells[0].strip().strip("`"): [c.strip() for c in cells[1:]] for cells in rows}
+
+
+def test_sweep_writes_the_comparison_table_and_chart(tmp_path: Path) -> None:
+    out = tmp_path / "mc"
+    planners = ["placeholder", "lawnmower"]
+    run_montecarlo("paper-multi", runs=2, planners=planners, out_dir=out,
+                   overrides=["duration_s=1"])
+    summary = json.loads((out / "summary.json").read_text())
+    md = (out / COMPARISON_MD).read_text()
+    assert md.splitlines()[0] == "`paper-multi`, root seed 0, 2 runs per planner (1 s each)."
+    assert "1 - alpha is 0.65" in md
+    rows = _table_rows(md)
+    assert sorted(rows) == sorted(planners)  # one row per planner
+    for planner, cells in rows.items():
+        s = summary["planners"][planner]
+        runs, detect, tracked, found, losses, solver = cells
+        assert runs == f"{s['runs'] - s['errors']} / {s['errors']}"
+        assert detect.endswith(f"({s['horizon_checks']} checks)")
+        lo, hi = s["all_tracked_at_end_ci95"]
+        assert tracked == (f"{100 * s['all_tracked_at_end_fraction']:.0f} % "
+                           f"[{100 * lo:.0f}, {100 * hi:.0f}]")
+        assert found.startswith("not reached" if s["all_discovered_time_s_median"] is None
+                                else f"{s['all_discovered_time_s_median']:g} s")
+        lo, hi = s["track_loss_rate_per_min_ci95"]
+        assert losses == f"{s['track_loss_rate_per_min_mean']:.2f} [{lo:.2f}, {hi:.2f}]"
+        assert solver == f"{100 * s['solver_failure_fraction']:.2f} % ({s['solver_solves']} solves)"
+    png = (out / COMPARISON_PNG).read_bytes()
+    assert len(png) > len(PNG_MAGIC) and png.startswith(PNG_MAGIC)
+    # Resuming (every run reused) writes them again from the summary.
+    (out / COMPARISON_MD).unlink()
+    (out / COMPARISON_PNG).unlink()
+    again = run_montecarlo("paper-multi", runs=2, planners=planners, out_dir=out,
+                           overrides=["duration_s=1"])
+    assert again["resume"]["reused_runs"] == 4
+    assert (out / COMPARISON_MD).read_text() == md
+    assert (out / COMPARISON_PNG).read_bytes().startswith(PNG_MAGIC)
+    assert not list(out.glob(".*.tmp"))  # atomic writes leave no temporaries
+
+
+def test_comparison_formats_the_summary_numbers(tmp_path: Path) -> None:
+    """README's number formats; a median past the sweep (null) reads "not reached"."""
+    def row(rate: float | None, ci: list, checks: int, median: float | None,
+            found: float) -> dict:
+        return {"runs": 20, "errors": 1, "horizon_detect_rate": rate,
+                "horizon_detect_rate_ci95": ci, "horizon_checks": checks,
+                "all_tracked_at_end_fraction": 0.95, "all_tracked_at_end_ci95": [0.755, 0.991],
+                "all_discovered_time_s_median": median, "all_discovered_fraction": found,
+                "track_loss_rate_per_min_mean": 0.4512,
+                "track_loss_rate_per_min_ci95": [0.2311, 0.7149],
+                "solver_failure_fraction": 31 / 36988, "solver_solves": 36988}
+
+    summary = {"scenario": "paper-multi", "root_seed": 3, "runs_per_planner": 20,
+               "planners": {"jet": row(0.6094, [0.5781, 0.6402], 932, 20.75, 0.95),
+                            "greedy-nbv": row(None, [None, None], 0, None, 0.625)}}
+    md_path, png_path = write_comparison(summary, tmp_path, duration_s=40.0)
+    md = md_path.read_text()
+    assert md.splitlines()[0] == "`paper-multi`, root seed 3, 20 runs per planner (40 s each)."
+    assert "1 - alpha" not in md  # not known here: not quoted
+    rows = _table_rows(md)
+    assert rows["jet"] == ["19 / 1", "0.609 [0.578, 0.640] (932 checks)", "95 % [76, 99]",
+                           "20.75 s (95 %)", "0.45 [0.23, 0.71]", "0.08 % (36988 solves)"]
+    assert rows["greedy-nbv"][1:3] == ["n/a (0 checks)", "95 % [76, 99]"]
+    assert rows["greedy-nbv"][3] == "not reached (62.5 %)"
+    assert png_path.read_bytes().startswith(PNG_MAGIC)
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,9 @@ never changes the earlier ones.
 finishes: a killed sweep loses at most the runs in flight, and running the
 same command again resumes it. A damaged line (truncated by a crash, edited
 by hand) is reported with its line number and that run is done again; it is
-never skipped silently. ``DIR/summary.json`` (atomic) aggregates the runs.
+never skipped silently. ``DIR/summary.json`` (atomic) aggregates the runs;
+``DIR/comparison.md`` and ``DIR/comparison.png`` (atomic, rewritten with it)
+set the planners side by side.
 
 Backends: ``process`` (a local process pool) and ``ray`` (optional extra,
 ``pip install jet-mj[ray]``; connects to a running cluster when
@@ -32,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from jet_mj.atomic_io import write_json_atomic
+from jet_mj.experiments.comparison import write_comparison
 from jet_mj.scenario import ScenarioError, load_scenario
 
 RUNS_FILE = "runs.jsonl"
@@ -381,7 +384,8 @@ def run_montecarlo(scenario: str, *, runs: int, planners: Sequence[str], out_dir
                    root_seed: int = 0, workers: int = 1, backend: str = "process",
                    ray_address: str | None = None, overrides: Sequence[str] = (),
                    progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
-    """Run (or resume) a sweep and write ``runs.jsonl`` and ``summary.json``.
+    """Run (or resume) a sweep and write ``runs.jsonl``, ``summary.json`` and, from the
+    summary, ``comparison.md`` and ``comparison.png`` (:mod:`jet_mj.experiments.comparison`).
 
     Parameters
     ----------
@@ -412,8 +416,9 @@ def run_montecarlo(scenario: str, *, runs: int, planners: Sequence[str], out_dir
         require_ray()
     elif ray_address is not None:
         raise ScenarioError(f"--ray-address {ray_address!r}: needs --backend ray")
-    for planner in planners:  # fail on bad input before spending any time
-        load_scenario(scenario, [*overrides, f'planner.name="{planner}"'])
+    # Fail on bad input before spending any time.
+    loaded = [load_scenario(scenario, [*overrides, f'planner.name="{planner}"'])
+              for planner in planners]
     out_dir.mkdir(parents=True, exist_ok=True)
     runs_path = out_dir / RUNS_FILE
     state = read_runs(runs_path)
@@ -471,4 +476,9 @@ def run_montecarlo(scenario: str, *, runs: int, planners: Sequence[str], out_dir
                "planners": summarise(rows),
                "resume": {"reused_runs": total - len(todo), "damaged_lines": list(state.damaged)}}
     write_json_atomic(out_dir / SUMMARY_FILE, summary)
+    durations = {s.duration_s for s in loaded}
+    levels = {1.0 - s.planner.alpha for s in loaded}
+    write_comparison(summary, out_dir,
+                     duration_s=durations.pop() if len(durations) == 1 else None,
+                     nominal_detect_rate=levels.pop() if len(levels) == 1 else None)
     return summary
