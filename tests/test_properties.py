@@ -31,6 +31,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from spd import is_spd
+from test_cli_errors import VALID
 
 from jet_mj.cli import main
 from jet_mj.episode import run_episode
@@ -192,20 +193,7 @@ def test_jet_with_the_forward_camera_runs() -> None:
 # Invalid scenarios
 # --------------------------------------------------------------------------------------
 
-BASE = """
-name = "tiny"
-duration_s = 0.2
-[robots]
-count = 2
-poses = [[-1.0, 0.0, 0.0], [1.0, 0.0, 0.0]]
-[targets]
-count = 1
-states = [[0.0, 3.0, 0.3, 0.0]]
-[planner]
-dt_s = 0.1
-horizon_s = 2.0
-alpha = 0.35
-"""
+BASE = VALID  # the tiny valid scenario of the CLI error tests
 
 NON_FINITE = ["nan", "inf", "-inf"]
 POSITIVE = ["duration_s", "arena.wall_height_m", "arena.wall_thickness_m",
