@@ -93,8 +93,9 @@ METRICS: tuple[Metric, ...] = (
            description="changes of a robot's assignment (track id or none) between "
                        "consecutive planning steps"),
     Metric(name="constraint_slack_min", unit="",
-           description="smallest predicted P(detect) - (1 - alpha) over the NBV solutions "
-                       "(null for planners without a chance constraint)"),
+           description="smallest predicted P(detect) minus the planned level (1 - alpha, "
+                       "plus planner.chance_margin) over the NBV solutions (null for "
+                       "planners without a chance constraint)"),
     Metric(name="hybrid_fallbacks", unit="count",
            description="planning steps in which a robot pursued its OI because its chance "
                        "constraint was infeasible (robot-steps)"),
