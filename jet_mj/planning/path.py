@@ -808,14 +808,14 @@ class PathOptimizer:
         warm, iters = False, 0
         if reason is None:
             lbx, ubx = self._bounds(start, goal, arena_bounds_m)
+            straight = self._pack_w(*_turn_then_drive(start, goal, time_to_go_s, n,
+                                                      self._v_max, self._omega_max), goal)
             if cont is not None and p.warm_start:
                 guesses = [self._shift(cont, t0_s, h, start)]
                 solver, warm = self._solver_warm, True
                 self.stats.warm_starts += 1
             else:
-                guesses = [(self._pack_w(*_turn_then_drive(start, goal, time_to_go_s, n,
-                                                           self._v_max, self._omega_max),
-                                         goal), 0.0, 0.0)]
+                guesses = [(straight, 0.0, 0.0)]
                 via = self._via_point(start, goal, time_to_go_s, mixture) \
                     if p.multistart and gap_m <= 0.0 else None
                 if via is not None:
@@ -830,10 +830,7 @@ class PathOptimizer:
                 # infeasible: then plan without it (the collision guard still acts).
                 inert = par.copy()
                 inert[self._par_keep:] = self._keepout_params(start, time_to_go_s, None)
-                straight = _turn_then_drive(start, goal, time_to_go_s, n, self._v_max,
-                                            self._omega_max)
-                attempts.append((self._solver_cold, inert, self._pack_w(*straight, goal),
-                                 0.0, 0.0))
+                attempts.append((self._solver_cold, inert, straight, 0.0, 0.0))
             best = None
             for k_try, (solver, par_try, x0, lam_x, lam_g) in enumerate(attempts):
                 if best is not None and k_try >= len(guesses):
