@@ -32,12 +32,18 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-import mujoco
-import numpy as np
-from dm_control import mjcf
+from jet_mj.record import choose_gl_backend
 
-from jet_mj.paths import models_dir
-from jet_mj.scenario import ArenaConfig, Obstacle, Scenario, ScenarioError
+# Headless, dm_control's import would try GLFW first and warn on every process
+# (a sweep's workers too); a backend that works here is picked before it is imported.
+choose_gl_backend(strict=False)
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+from dm_control import mjcf  # noqa: E402
+
+from jet_mj.paths import models_dir  # noqa: E402
+from jet_mj.scenario import ArenaConfig, Obstacle, Scenario, ScenarioError  # noqa: E402
 
 # Chassis shell colours, one per robot (cycled), so robots are told apart on video;
 # no yellows or oranges, which are the OIs' colours.

@@ -176,3 +176,15 @@ def test_gl_backend_choice_respects_the_user_and_displays() -> None:
         env = {}
         chosen = choose_gl_backend(env)
         assert chosen in ("egl", "osmesa") and env["MUJOCO_GL"] == chosen
+
+
+def test_gl_backend_not_strict_leaves_mujoco_gl_unset_without_a_backend(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    import jet_mj.record as record
+
+    monkeypatch.setattr(sys, "platform", "linux")
+    monkeypatch.setattr(record, "_egl_has_device", lambda: False)
+    monkeypatch.setattr(record, "_osmesa_available", lambda: False)
+    env: dict[str, str] = {}
+    assert choose_gl_backend(env, strict=False) == "" and "MUJOCO_GL" not in env
+    assert choose_gl_backend(env) == "egl" and env["MUJOCO_GL"] == "egl"

@@ -374,7 +374,7 @@ def _osmesa_available() -> bool:
     return True
 
 
-def choose_gl_backend(environ: dict[str, str] | None = None) -> str:
+def choose_gl_backend(environ: dict[str, str] | None = None, *, strict: bool = True) -> str:
     """Pick MuJoCo's OpenGL backend for off-screen rendering and set ``MUJOCO_GL``.
 
     Call it before anything imports ``mujoco`` or ``dm_control`` (they read
@@ -390,6 +390,9 @@ def choose_gl_backend(environ: dict[str, str] | None = None) -> str:
     Parameters
     ----------
     environ : the environment to read and update (default ``os.environ``).
+    strict : when neither EGL nor OSMesa is available, set ``egl`` anyway (the
+        renderer then fails with MuJoCo's own message); ``False`` leaves
+        ``MUJOCO_GL`` unset instead, for callers that do not render.
 
     Returns
     -------
@@ -400,6 +403,9 @@ def choose_gl_backend(environ: dict[str, str] | None = None) -> str:
         return env["MUJOCO_GL"]
     if not sys.platform.startswith("linux") or env.get("DISPLAY") or env.get("WAYLAND_DISPLAY"):
         return ""
-    backend = "egl" if _egl_has_device() else ("osmesa" if _osmesa_available() else "egl")
+    backend = "egl" if _egl_has_device() else ("osmesa" if _osmesa_available() else "")
+    if not backend and not strict:
+        return ""
+    backend = backend or "egl"
     env["MUJOCO_GL"] = backend
     return backend
