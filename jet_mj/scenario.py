@@ -290,6 +290,12 @@ class PlannerConfig:
         the horizon checks stay at ``1 - alpha``. 0 is the paper. The margin used is
         at most ``alpha / 2``, so the planned level stays below 1 whatever alpha is
         (``jet-mj calibrate`` sweeps alpha with the scenario's margin).
+    nbv_lookahead_m : JET's NBV objective also rewards terminal points from which
+        belief mass beyond the reachable set is close, through the detection
+        probability blurred by ``N(0, L^2 I)`` with ``L`` this length, metres (module
+        notes of :mod:`jet_mj.planning.nbv`, "Look-ahead"). 0 is the paper's purely
+        terminal objective, under which an explorer with no mass in reach has a
+        flat objective and idles.
     """
 
     name: str = "jet"
@@ -298,6 +304,7 @@ class PlannerConfig:
     alpha: float = 0.35
     separation_m: float = 2.0
     chance_margin: float = 0.0
+    nbv_lookahead_m: float = 0.0
 
     def __post_init__(self) -> None:
         if self.name not in PLANNERS:
@@ -317,6 +324,7 @@ class PlannerConfig:
         if not (isinstance(self.chance_margin, int | float)
                 and 0.0 <= self.chance_margin < 1.0):
             _fail("planner.chance_margin", self.chance_margin, "must lie in [0, 1)")
+        _non_negative("planner.nbv_lookahead_m", self.nbv_lookahead_m)
 
     @property
     def horizon_steps(self) -> int:

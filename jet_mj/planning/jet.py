@@ -194,6 +194,7 @@ class JetPlanner:
         roles: list[str] = []
         path_failures = 0
         poses = np.asarray(info.robot_poses, dtype=float)
+        covs_xy = np.asarray(info.robot_covs)[:, :2, :2]  # converted once per step, not per robot
         for i, pose in enumerate(poses):
             if not active[i]:
                 refs.append(stay_reference(pose, t))
@@ -215,7 +216,7 @@ class JetPlanner:
             # and keeps the goal fixed, so the warm start survives (status "retargeted").
             goal = sol.goals[i]
             path = self.paths[i].solve(
-                t0_s=t, start_pose=pose, start_cov_xy=np.asarray(info.robot_covs)[i, :2, :2],
+                t0_s=t, start_pose=pose, start_cov_xy=covs_xy[i],
                 goal_xy=goal, time_to_go_s=time_left, mixture=info.untracked,
                 mixture_scale=info.untracked_scale, dt_out_s=self.dt_s,
                 arena_bounds_m=self.scenario.arena.bounds,

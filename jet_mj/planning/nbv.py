@@ -22,6 +22,21 @@ own convex quadratic (:meth:`DetectionModel.chance_constraint`: exact for
 ``n_s = 1``, the Jensen inner bound for ``n_s > 1``), reduced to one ellipse
 ``(x - x0)' A (x - x0) <= rho``.
 
+Look-ahead (beyond the paper; ``planner.nbv_lookahead_m = L``, 0 by default).
+The objective above sees only the mass an explorer can reach within one
+horizon: once the mass around it has been swept (reshaped by its own
+non-detections), ``P_i`` is flat, the solver leaves the goal where it started,
+and the explorer idles in a cleared region while the undetected OIs sit in
+heavy mass further away (measured on paper-multi: three explorers stayed 6-10 m
+from the one remaining heavy region for 15 s). With ``L > 0`` every robot's
+objective also gets, for the ``lookahead_terms`` heaviest components by their
+bound over its disc, the same closed form with ``S~_jl + L^2 I`` in place of
+``S~_jl``: the detection probability of an OI displaced by a further
+``N(0, L^2 I)``. It is a smooth, never-flat guide towards mass, and small where
+the exact terms are not: its peak is ``sqrt(|S~| / |S~ + L^2 I|)`` of theirs,
+0.04 for the ring sensor, a 0.3 m^2 component and ``L = 4`` m. The chance constraints are unchanged;
+``NBVSolution.objective`` stays the paper's exact sum.
+
 Terminal heading. For a rotation-invariant detector (every ``c_l = 0``,
 isotropic ``S_Ol``, the ``paper`` ring) the heading does not enter ``P`` and is
 not a variable; the discs are the position-only reachable sets. Otherwise the
@@ -114,6 +129,10 @@ class NBVParams:
         this to the mixture size (e.g. 64) to build exactly one NLP per ``n``.
     feas_tol : constraint violation accepted in a returned point.
     max_iter : IPOPT iteration limit per start.
+    lookahead_m : ``L`` of the look-ahead terms (module notes), metres; 0 is the
+        paper's objective.
+    lookahead_terms : look-ahead terms per robot: the heaviest components by their
+        bound over the robot's disc (never pruned).
     """
 
     alpha: float = 0.35
@@ -127,12 +146,14 @@ class NBVParams:
     min_terms: int = 1
     feas_tol: float = 1e-6
     max_iter: int = 200
+    lookahead_m: float = 0.0
+    lookahead_terms: int = 16
 
     def __post_init__(self) -> None:
         if not 0 < self.alpha < 1:
             raise ValueError(f"alpha: must be in (0, 1), got {self.alpha!r}")
         for name in ("separation_m", "arena_margin_m", "obstacle_margin_m", "prune_tol",
-                     "feas_tol"):
+                     "feas_tol", "lookahead_m"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name}: must be a non-negative finite number, got {v!r}")
@@ -140,16 +161,17 @@ class NBVParams:
                 and self.obstacle_power % 2 == 0):
             raise ValueError(f"obstacle_power: must be an even integer >= 2, "
                              f"got {self.obstacle_power!r}")
-        for name in ("n_starts", "n_candidates", "max_iter", "min_terms"):
+        for name in ("n_starts", "n_candidates", "max_iter", "min_terms", "lookahead_terms"):
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
                 raise ValueError(f"{name}: must be a positive integer, got {v!r}")
 
     @classmethod
     def from_config(cls, planner: PlannerConfig, **overrides: object) -> NBVParams:
-        """``alpha`` and ``separation_m`` from a scenario's ``[planner]`` section."""
+        """``alpha``, ``separation_m`` and ``lookahead_m`` from a scenario's ``[planner]``."""
         kw: dict[str, object] = {"alpha": float(planner.alpha),
-                                 "separation_m": float(planner.separation_m)}
+                                 "separation_m": float(planner.separation_m),
+                                 "lookahead_m": float(planner.nbv_lookahead_m)}
         kw.update(overrides)
         return cls(**kw)  # type: ignore[arg-type]
 
@@ -732,8 +754,14 @@ class NBVSolver:
             keep = bound >= self.params.prune_tol
             pruned += float(bound[~keep].sum())
             order = np.argsort(-bound[keep], kind="stable")
-            kept.append(cols[keep][order])
-            bounds_kept.append((bound[keep][order], comp[keep][order]))
+            cols, bound, comp = cols[keep][order], bound[keep][order], comp[keep][order]
+            if self.params.lookahead_m > 0:
+                la_cols, la_bound, la_comp = self._lookahead_terms(gam, mu, c_i, gap)
+                cols = np.concatenate([cols, la_cols])
+                bound = np.concatenate([bound, la_bound])
+                comp = np.concatenate([comp, la_comp])
+            kept.append(cols)
+            bounds_kept.append((bound, comp))
         n_terms = max(1, max(len(k_) for k_ in kept))
         n_comp = _bucket(max(-(-n_terms // ns) if self.invariant else n_terms,
                              self.params.min_terms))
@@ -747,6 +775,8 @@ class NBVSolver:
             par[i, :, :len(cols)] = cols.T
             b, comp = bounds_kept[i]
             # Heaviest components by their bound, distinct components first.
+            order = np.argsort(-b, kind="stable")
+            b, comp = b[order], comp[order]
             _, first = np.unique(comp, return_index=True)
             idx = comp[np.sort(first)][: self.params.n_candidates]
             tops.append(mu[idx])
@@ -754,6 +784,37 @@ class NBVSolver:
         scale = max(float(np.sum(best)), 1e-12)
         return _Terms(params=par.reshape(n, -1), n_slots=slots, n_comp=n_comp, scale=scale,
                       pruned_bound=pruned, top_points=tops)
+
+    def _lookahead_terms(self, gam: np.ndarray, mu: np.ndarray, c_i: np.ndarray,
+                         gap: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Look-ahead terms of one robot: the detection kernel blurred by ``N(0, L^2 I)``.
+
+        The same columns as the exact terms, with ``S~ + L^2 I`` in place of ``S~``
+        (so each term is the exact detection probability of an OI displaced by a
+        further ``N(0, L^2 I)``), for the ``lookahead_terms`` components with the
+        largest bound over the disc. Returns ``(cols, bounds, component index)``.
+        """
+        det_, ll = self.detector, self.params.lookahead_m ** 2
+        c_la = c_i + ll * np.eye(2)
+        if self.invariant:
+            tot = det_.covs[None] + c_la[:, None]
+            w = gam[:, None] * det_.weights * np.sqrt(det(det_.covs) / det(tot))
+            winv = inv(tot)
+            lam = np.linalg.eigvalsh(tot)[..., -1]
+            bound = (w * np.exp(-0.5 * gap[:, None] ** 2 / lam)).reshape(-1)
+            cols = np.stack([w, np.broadcast_to(mu[:, None, 0], w.shape),
+                             np.broadcast_to(mu[:, None, 1], w.shape), winv[..., 0, 0],
+                             winv[..., 0, 1], winv[..., 1, 1]], -1).reshape(-1, 6)
+            comp = np.repeat(np.arange(len(gam)), det_.n_mixands)
+        else:
+            lam = np.linalg.eigvalsh(det_.covs)[:, -1][None] + np.linalg.eigvalsh(c_la)[:, -1:]
+            reach = np.maximum(gap[:, None] - np.linalg.norm(det_.offsets, axis=1), 0.0)
+            bound = gam * np.sum(det_.weights * np.exp(-0.5 * reach**2 / lam), axis=1)
+            cols = np.stack([gam, mu[:, 0], mu[:, 1], c_la[:, 0, 0], c_la[:, 0, 1],
+                             c_la[:, 1, 1]], -1)
+            comp = np.arange(len(gam))
+        top = np.argsort(-bound, kind="stable")[: self.params.lookahead_terms]
+        return cols[top], bound[top], comp[top]
 
     # -- the call ---------------------------------------------------------------
 

@@ -586,6 +586,9 @@ class PathOptimizer:
             ubx[5 * k + 3:5 * k + 5] = self._w_max
         lbx[5 * n + 3:] = 0.0  # slacks
         self._lbx0, self._ubx0 = lbx, ubx
+        # CasADi converts every NumPy argument to a DM on each call (tens of microseconds
+        # each, whatever the size): the constant ones are converted once here.
+        self._lbg_dm, self._ubg_dm = ca.DM(self._lbg), ca.DM(self._ubg)
 
     def _integrand(self, pts: ca.MX, par: ca.MX, m: int, derivatives: int):
         """``P_D`` at ``m`` poses (m, 3) and, if asked, its gradient and Hessian in the pose.
@@ -808,13 +811,13 @@ class PathOptimizer:
         warm, iters = False, 0
         if reason is None:
             lbx, ubx = self._bounds(start, goal, arena_bounds_m)
-            straight = self._pack_w(*_turn_then_drive(start, goal, time_to_go_s, n,
-                                                      self._v_max, self._omega_max), goal)
+            straight = None  # the turn-then-drive guess, built when a cold attempt needs it
             if cont is not None and p.warm_start:
                 guesses = [self._shift(cont, t0_s, h, start)]
                 solver, warm = self._solver_warm, True
                 self.stats.warm_starts += 1
             else:
+                straight = self._straight(start, goal, time_to_go_s)
                 guesses = [(straight, 0.0, 0.0)]
                 via = self._via_point(start, goal, time_to_go_s, mixture) \
                     if p.multistart and gap_m <= 0.0 else None
@@ -823,41 +826,49 @@ class PathOptimizer:
                                                             self._v_max, self._omega_max),
                                                  goal), 0.0, 0.0))
                 solver = self._solver_cold
-            attempts = [(solver, par, *g) for g in guesses]
+            # Arguments shared by the attempts (and J_LL below) are converted to DM once.
+            par_dm, lbx_dm, ubx_dm = ca.DM(par), ca.DM(lbx), ca.DM(ubx)
+            attempts: list = [(solver, par_dm, *g) for g in guesses]
             keep = par[self._par_keep:].reshape(-1, 5)
             if np.any(keep[:, 4] > 0):
                 # An OI driving at a robot that cannot reverse can make the keep-out
                 # infeasible: then plan without it (the collision guard still acts).
-                inert = par.copy()
-                inert[self._par_keep:] = self._keepout_params(start, time_to_go_s, None)
-                attempts.append((self._solver_cold, inert, straight, 0.0, 0.0))
+                attempts.append(None)  # built below only if it runs
             best = None
-            for k_try, (solver, par_try, x0, lam_x, lam_g) in enumerate(attempts):
+            for k_try, attempt in enumerate(attempts):
                 if best is not None and k_try >= len(guesses):
                     break  # the keep-out was feasible
                 if k_try == len(guesses):
                     self.stats.keepout_dropped += 1
+                if attempt is None:
+                    inert = par.copy()
+                    inert[self._par_keep:] = self._keepout_params(start, time_to_go_s, None)
+                    if straight is None:
+                        straight = self._straight(start, goal, time_to_go_s)
+                    attempt = (self._solver_cold, ca.DM(inert), straight, 0.0, 0.0)
+                solver, par_try, x0, lam_x, lam_g = attempt
                 try:
-                    out = solver(x0=np.clip(x0, lbx, ubx), p=par_try, lbx=lbx, ubx=ubx,
-                                 lbg=self._lbg, ubg=self._ubg, lam_x0=lam_x, lam_g0=lam_g)
+                    out = solver(x0=np.clip(x0, lbx, ubx), p=par_try, lbx=lbx_dm, ubx=ubx_dm,
+                                 lbg=self._lbg_dm, ubg=self._ubg_dm, lam_x0=lam_x, lam_g0=lam_g)
                     st = solver.stats()
                     iters += int(st.get("iter_count", 0))
                     status = str(st.get("return_status", "unknown"))
-                    w_opt = np.asarray(out["x"]).ravel()
-                    ok = status in _SUCCESS and self._feasible(
-                        w_opt, np.asarray(out["g"]).ravel(), lbx, ubx)
+                    w_opt = _dm_vec(out["x"])
+                    ok = status in _SUCCESS and self._feasible(w_opt, _dm_vec(out["g"]),
+                                                               lbx, ubx)
                 except RuntimeError as err:  # CasADi evaluation errors: a failure like any other
                     status, ok = f"exception: {err}", False
-                if ok and (best is None or float(out["f"]) < best[0]):
-                    best = (float(out["f"]), w_opt, out, status)
+                if ok:
+                    f_opt = float(out["f"])
+                if ok and (best is None or f_opt < best[0]):
+                    best = (f_opt, w_opt, out, status)
                 elif best is None:
                     reason = status
             if best is not None:
                 _, w_opt, out, reason = best
                 xs, us = self._unpack_w(w_opt)
                 plan = _Plan(t0_s=t0_s, h_s=h, states=xs, controls=us, goal_xy=goal.copy(),
-                             lam_x=np.asarray(out["lam_x"]).ravel(),
-                             lam_g=np.asarray(out["lam_g"]).ravel())
+                             lam_x=_dm_vec(out["lam_x"]), lam_g=_dm_vec(out["lam_g"]))
                 self._prev = plan
                 # Out of reach, the L1 penalty makes the end point the closest reachable
                 # one (up to J_LL / terminal_penalty), so every converged solve is usable.
@@ -871,7 +882,7 @@ class PathOptimizer:
                 else:
                     status = "retargeted"
                     self.stats.retargeted += 1
-                j_ll = float(self._j_fn(w_opt, par))
+                j_ll = float(self._j_fn(out["x"], par_dm))
                 return self._solution(plan, t0_s, t_end, dt_out_s, status, status == "solved",
                                       j_ll, iters, tic, reason, warm, n_used, pruned)
 
@@ -973,12 +984,16 @@ class PathOptimizer:
         """(5 M,) keep-out parameters: the nearest bodies the robot can meet, else inert.
 
         A body the robot is already inside (estimates drift, OIs move) keeps only 90 % of
-        the current distance, so the first knot is never infeasible by construction; a
-        body out of reach over the horizon, or an unused slot, gets ``r = 0``.
+        the current distance, so the first knot is never infeasible by construction. An
+        unused slot is an ``r = 0`` disc farther than the robot can drive over the
+        horizon: inert, and far from active. (At the start pose, as it once was, the
+        barrier of ``|p_1 - start|^2 >= 0`` pulled on the first knot, and warm solves
+        took about 30 % more IPOPT iterations.)
         """
         m = self.params.keepout_bodies
         out = np.zeros((m, 5))
-        out[:, :2] = start[:2]  # inert slots: r = 0, |d|^2 >= 0 always holds
+        out[:, :2] = start[:2]
+        out[:, 0] += 2.0 * self._v_max * horizon_s + 10.0
         if keepout is None or m == 0:
             return out.ravel()
         bodies = np.asarray(keepout, dtype=float).reshape(-1, 5)
@@ -1038,13 +1053,18 @@ class PathOptimizer:
         lbx[0:3] = ubx[0:3] = start  # x(t0) fixed through its bounds
         return lbx, ubx
 
+    def _straight(self, start: np.ndarray, goal: np.ndarray, horizon_s: float) -> np.ndarray:
+        """The turn-then-drive initial guess as an NLP vector."""
+        return self._pack_w(*_turn_then_drive(start, goal, horizon_s, self._n, self._v_max,
+                                              self._omega_max), goal)
+
     def _feasible(self, w, g, lbx, ubx) -> bool:
-        if not (np.all(np.isfinite(w)) and np.all(np.isfinite(g))):
+        if not (np.isfinite(w).all() and np.isfinite(g).all()):
             return False
-        viol = max(float(np.max(lbx - w, initial=0.0)), float(np.max(w - ubx, initial=0.0)),
-                   float(np.max(self._lbg - g, initial=0.0)),
-                   float(np.max(g - self._ubg, initial=0.0)))
-        return viol <= 10.0 * self.params.constraint_tolerance_m
+        # max(0, worst violation) <= tol with tol > 0, i.e. every violation <= tol.
+        tol = 10.0 * self.params.constraint_tolerance_m
+        return bool((lbx - w).max() <= tol and (w - ubx).max() <= tol
+                    and (self._lbg - g).max() <= tol and (g - self._ubg).max() <= tol)
 
     def _pack_w(self, xs: np.ndarray, us: np.ndarray, goal: np.ndarray) -> np.ndarray:
         """(N+1, 3) poses and (N, 2) (v, omega) -> NLP vector (wheel rates, slacks)."""
@@ -1104,6 +1124,11 @@ class PathOptimizer:
             solver_status=reason, warm_started=warm, n_components=n_used,
             pruned_bound_s=pruned, knot_states=plan.states.copy(),
             knot_controls=plan.controls.copy())
+
+
+def _dm_vec(x: ca.DM) -> np.ndarray:
+    """A dense CasADi column as a 1-D array (the same values as ``np.asarray(x).ravel()``)."""
+    return np.array(x.nonzeros(), dtype=float)
 
 
 def _lam_max(cov: np.ndarray) -> np.ndarray:
