@@ -299,7 +299,11 @@ def _random_problem(rng, n, r, detector=RING, obstacles=OBSTACLES, previous=Fals
 
 
 def _check_solution(prob: NBVProblem, sol, detector: DetectionModel, params: NBVParams) -> None:
-    """Every constraint, evaluated without the solver's own code."""
+    """Every constraint, evaluated without the solver's own code.
+
+    With look-ahead terms the NLP's objective is not the paper's sum, so only the
+    exact objective and the ranking against the starts are checked.
+    """
     g = np.asarray(sol.goals)
     assert g.shape == (prob.n, 2) and np.all(np.isfinite(g))
     xmin, xmax, ymin, ymax = prob.bounds
@@ -342,7 +346,8 @@ def _check_solution(prob: NBVProblem, sol, detector: DetectionModel, params: NBV
         for i in range(prob.n)]
     np.testing.assert_allclose(sol.explore_prob, ep, atol=1e-12)
     assert sol.objective == pytest.approx(sum(ep), abs=1e-12)
-    assert abs(sol.objective - sol.objective_nlp) <= sol.pruned_bound + 1e-9
+    if params.lookahead_m == 0:
+        assert abs(sol.objective - sol.objective_nlp) <= sol.pruned_bound + 1e-9
     starts = [s for s in sol.start_objectives if not math.isnan(s)]
     if starts:
         assert sol.objective_nlp >= max(starts) * (1 - 1e-6) - 1e-9
@@ -395,6 +400,49 @@ def test_exploring_robots_go_towards_belief_mass(ring_solver) -> None:
     assert np.linalg.norm(sol.goals[2] - [0.0, 5.0]) < 1.0
     stay = [RING.expected_prob_mixture(p, np.zeros((2, 2)), gm) for p in poses]
     assert np.all(sol.explore_prob > np.asarray(stay))
+
+
+def _far_blob_problem() -> tuple[NBVProblem, np.ndarray, np.ndarray]:
+    """One robot whose disc holds no belief mass; a heavy blob 9 m away behind it."""
+    blob = np.array([3.0, 3.0])
+    pose = np.array([-3.0, -3.5, -2.0])  # facing away from the blob
+    discs = reachable_discs(pose[None], T, max_speed_m_s=V_MAX, max_turn_rate_rad_s=W_MAX)
+    gm = GaussianMixture(np.ones(1), blob[None], 0.3 * np.eye(2)[None])
+    prob = NBVProblem(discs=discs, robot_covs=np.zeros((1, 2, 2)), bounds=BOUNDS, untracked=gm)
+    return prob, pose, blob
+
+
+def test_without_look_ahead_an_explorer_with_no_mass_in_reach_idles(ring_solver) -> None:
+    """The paper's objective is flat there: the goal does not move towards the far mass."""
+    prob, pose, blob = _far_blob_problem()
+    sol = ring_solver.solve(prob)
+    assert sol.explore_prob[0] < 1e-6
+    radius = prob.discs[0].radius_m
+    assert np.linalg.norm(sol.goals[0] - blob) > np.linalg.norm(pose[:2] - blob) - 0.5 * radius
+
+
+@pytest.mark.parametrize("lookahead_m", [4.0, 8.0])
+def test_look_ahead_leads_an_idle_explorer_towards_distant_mass(lookahead_m: float) -> None:
+    prob, pose, blob = _far_blob_problem()
+    params = NBVParams(alpha=ALPHA, lookahead_m=lookahead_m)
+    sol = NBVSolver(RING, params).solve(prob)
+    assert sol.success, sol.status
+    _check_solution(prob, sol, RING, params)
+    # The goal is the point of the reachable disc nearest the blob (to 5 cm).
+    disc = prob.discs[0]
+    nearest = np.linalg.norm(disc.center_m - blob) - disc.radius_m
+    assert np.linalg.norm(sol.goals[0] - blob) <= nearest + 0.05
+    assert np.linalg.norm(sol.goals[0] - blob) < np.linalg.norm(pose[:2] - blob) - 1.0
+
+
+@pytest.mark.parametrize("n, r, seed", [(3, 1, 2), (5, 2, 3), (8, 3, 5)])
+def test_look_ahead_keeps_every_constraint(n, r, seed) -> None:
+    rng = np.random.default_rng(100 + seed)
+    prob = _random_problem(rng, n, r, previous=seed % 2 == 0)
+    params = NBVParams(alpha=ALPHA, lookahead_m=4.0)
+    sol = NBVSolver(RING, params).solve(prob)
+    assert sol.success, sol.status
+    _check_solution(prob, sol, RING, params)
 
 
 def test_infeasible_pairs_switch_to_pursuit(ring_solver) -> None:

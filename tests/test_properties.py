@@ -89,6 +89,7 @@ def valid_overrides(draw: st.DrawFn) -> list[str]:
         f"planner.horizon_s={_r(horizon_steps * dt, 1)}",
         f"planner.alpha={_r(draw(st.floats(0.05, 0.95)))}",
         f"planner.separation_m={_r(draw(st.floats(0.5, 3.0)))}",
+        f"planner.nbv_lookahead_m={draw(st.sampled_from([0.0, 4.0]))}",
         f"estimation.wheel_speed_noise_std_rad_s={_r(draw(st.floats(0.05, 0.5)))}",
         f"estimation.fix_std_m={_r(draw(st.floats(0.01, 0.3)))}",
         f"estimation.fix_rate_hz={draw(st.sampled_from([0.0, 1.0, 5.0, 10.0]))}",
@@ -205,7 +206,8 @@ POSITIVE = ["duration_s", "arena.wall_height_m", "arena.wall_thickness_m",
 NON_NEGATIVE = ["targets.accel_noise_q", "targets.min_robot_distance_m", "sensor.noise_range_m",
                 "sensor.noise_range_per_m", "sensor.noise_bearing_rad", "sensor.clutter_rate",
                 "estimation.fix_rate_hz", "estimation.slip_noise_xy_m2_s",
-                "estimation.untracked_diffusion_m2_s", "prior.exclusion_radius_m"]
+                "estimation.untracked_diffusion_m2_s", "prior.exclusion_radius_m",
+                "planner.nbv_lookahead_m"]
 CHOICES = {"sensor.preset": ("paper", "forward-camera"), "planner.name": PLANNERS,
            "prior.kind": ("uniform", "mixture")}
 HOSTILE = "__import__('os').system('touch PWNED')"
