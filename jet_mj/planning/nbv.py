@@ -28,13 +28,16 @@ horizon: once the mass around it has been swept (reshaped by its own
 non-detections), ``P_i`` is flat, the solver leaves the goal where it started,
 and the explorer idles in a cleared region while the undetected OIs sit in
 heavy mass further away (measured on paper-multi: three explorers stayed 6-10 m
-from the one remaining heavy region for 15 s). With ``L > 0`` every robot's
-objective also gets, for the ``lookahead_terms`` heaviest components by their
-bound over its disc, the same closed form with ``S~_jl + L^2 I`` in place of
-``S~_jl``: the detection probability of an OI displaced by a further
-``N(0, L^2 I)``. It is a smooth, never-flat guide towards mass, and small where
-the exact terms are not: its peak is ``sqrt(|S~| / |S~ + L^2 I|)`` of theirs,
-0.04 for the ring sensor, a 0.3 m^2 component and ``L = 4`` m. The chance constraints are unchanged;
+from the one remaining heavy region for 15 s). With ``L > 0`` the objective of
+every exploring (unassigned) robot also gets, for the ``lookahead_terms``
+heaviest components by their bound over its disc, the same closed form with
+``S~_jl + L^2 I`` in place of ``S~_jl``: the detection probability of an OI
+displaced by a further ``N(0, L^2 I)``. It is a smooth, never-flat guide
+towards mass, and small where the exact terms are not: its peak is
+``sqrt(|S~| / |S~ + L^2 I|)`` of theirs, 0.04 for the ring sensor, a 0.3 m^2
+component and ``L = 4`` m. Assigned robots keep the paper's objective (with
+the look-ahead they were drawn to the edge of their chance constraint more
+often, and the horizon detection rate fell). The constraints are unchanged;
 ``NBVSolution.objective`` stays the paper's exact sum.
 
 Terminal heading. For a rotation-invariant detector (every ``c_l = 0``,
@@ -728,6 +731,7 @@ class NBVSolver:
         ns = det_.n_mixands
         so_det = det(det_.covs)
         kept, bounds_kept, pruned = [], [], 0.0
+        owners = (-1,) * n if problem.assignment is None else problem.assignment.track_of_robot
         for i in range(n):
             disc = problem.discs[i]
             c_i = s + problem.robot_covs[i]  # (j, 2, 2)
@@ -755,7 +759,7 @@ class NBVSolver:
             pruned += float(bound[~keep].sum())
             order = np.argsort(-bound[keep], kind="stable")
             cols, bound, comp = cols[keep][order], bound[keep][order], comp[keep][order]
-            if self.params.lookahead_m > 0:
+            if self.params.lookahead_m > 0 and owners[i] < 0:  # explorers only
                 la_cols, la_bound, la_comp = self._lookahead_terms(gam, mu, c_i, gap)
                 cols = np.concatenate([cols, la_cols])
                 bound = np.concatenate([bound, la_bound])
