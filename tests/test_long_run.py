@@ -17,11 +17,18 @@ The criteria (chosen before the run, with their reasons):
   judged.
 - RSS: it grows by no more than the preallocated logs filling in plus 32 bytes
   per accumulated float plus 16 MB, the equivalent of leaking about 3 KB per
-  planning step (one 20-component 4x4 float array). Measured after the
-  collision guard and keep-out: it passed inside the full suite (fresh-clone
-  CI run), but two runs of this file alone grew by +25.5 and +26.9 MB from
-  minute 1 to minute 10 (+25.7 MB from minute 2), about 4.8 KB per step,
-  against +5.2 MB by design: a slow growth, cause not found.
+  planning step (one 20-component 4x4 float array). Two runs of this file
+  alone once grew by +25.5 and +26.9 MB from minute 1 to minute 10. The cause
+  was a step, not a slow leak: the NBV solver built its NLPs lazily, one per
+  power of two of a robot's term count, and the 256-slot one (16.4 MB of live
+  malloc heap, though RSS moved only 0.05 MB at the build, since the heap had
+  free pages) was first needed at t = 152 s; the next transient peak then
+  grew the heap by 17 MB. From 240 s to 600 s the heap in use grew 0.3 MB.
+  The planner now builds every NBV shape at construction
+  (``NBVSolver.prebuild``, same solves, same digest); the printed heap in use
+  (glibc ``mallinfo2``) tells live data from the allocator's free pages.
+  After, three runs of this file alone: +10.35, +9.51 and +8.38 MB from
+  minute 1 (heap in use +1.96 MB each time).
 - Planner: timing is printed, never asserted (the machines are shared; a
   speed goal is a benchmark). The bootstrapped one-sided 95 % upper bound on
   p95(last minute) / p95(first minute) of the planning CPU time was 1.148
@@ -35,6 +42,7 @@ The criteria (chosen before the run, with their reasons):
 
 from __future__ import annotations
 
+import ctypes
 import math
 import os
 import sys
@@ -54,6 +62,24 @@ MINUTE_S = 60.0
 
 
 _PAGE = os.sysconf("SC_PAGE_SIZE")
+
+
+class _MallInfo2(ctypes.Structure):
+    _fields_ = [(name, ctypes.c_size_t) for name in (
+        "arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks", "fsmblks", "uordblks",
+        "fordblks", "keepcost")]
+
+
+try:  # glibc >= 2.33: the malloc heap's live bytes, to tell live data from free pages
+    _mallinfo2 = ctypes.CDLL(None).mallinfo2
+    _mallinfo2.restype = _MallInfo2
+except (OSError, AttributeError):
+    _mallinfo2 = None
+
+
+def _heap_used_bytes() -> float:
+    """Bytes malloc has handed out and not had back (NaN off glibc)."""
+    return float(_mallinfo2().uordblks) if _mallinfo2 is not None else math.nan
 
 
 def _rss_bytes() -> int:
@@ -83,6 +109,7 @@ class _Probe:
         self.t = np.zeros(n_steps)
         self.rss = np.zeros(n_steps)
         self.blocks = np.zeros(n_steps)
+        self.heap = np.zeros(n_steps)
         self.appended_floats = np.zeros(n_steps)  # floats the metric accumulators gained
         self.role_switches = np.zeros(n_steps)
         self.n_tracks = np.zeros(n_steps)
@@ -125,6 +152,7 @@ class _Probe:
         self._last_assignment = dict(snap.assignment)
         self.rss[k] = _rss_bytes()
         self.blocks[k] = sys.getallocatedblocks()
+        self.heap[k] = _heap_used_bytes()
 
     def on_tick(self, world, t_s: float) -> None:
         pass
@@ -226,6 +254,10 @@ def _run_long(monkeypatch: pytest.MonkeyPatch) -> dict:
           f"(+{(rss_10 - rss_1) / 2**20:.2f} MB; by design +{design_rss / 2**20:.2f} MB)")
     rss_2 = float(np.median(probe.rss[2 * k1 - win:2 * k1]))
     print(f"RSS {rss_2 / 2**20:.1f} MB at 2 min (+{(rss_10 - rss_2) / 2**20:.2f} MB to 10 min)")
+    heap_1 = float(np.median(probe.heap[k1 - win:k1]))
+    heap_10 = float(np.median(probe.heap[-win:]))
+    print(f"malloc heap in use {heap_1 / 2**20:.1f} MB at 1 min, {heap_10 / 2**20:.1f} MB at "
+          f"10 min (+{(heap_10 - heap_1) / 2**20:.2f} MB)")
     print(f"Python blocks {blk_1:.0f} at 1 min, {blk_10:.0f} at 10 min "
           f"(+{blk_10 - blk_1:.0f}; by design +{design_blocks:.0f})")
     print(f"planner p95 CPU {np.percentile(first_cpu, 95):.1f} ms first minute, "
@@ -237,6 +269,7 @@ def _run_long(monkeypatch: pytest.MonkeyPatch) -> dict:
           f"{upper_wall:.3f}")
     print(f"path IPOPT iterations per step, p95: {work['first']:.0f} first minute, "
           f"{work['second']:.0f} second, {work['last']:.0f} last")
+    print(f"metrics digest {result.metrics['digest']}")
     print(f"untracked primaries max {probe.primaries.max():.0f} (cap {cap}); "
           f"tracks mean {probe.n_tracks[:k1].mean():.2f} first minute, "
           f"{probe.n_tracks[-k1:].mean():.2f} last")

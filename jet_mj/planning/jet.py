@@ -108,6 +108,14 @@ class JetPlanner:
         self.nbv = NBVSolver(self.detector, NBVParams.from_config(
             pc, min_terms=64, alpha=pc.alpha - min(pc.chance_margin, 0.5 * pc.alpha)))
         n = scenario.robots.count
+        # Every NBV shape the team's mixture can reach, built now rather than when a
+        # robot's term count first crosses a power of two: the mixture holds at most
+        # ``untracked_max_components`` primaries, each with up to three mirror
+        # images (one per nearby wall and the corner), so 4x the cap bounds it
+        # (paper-multi: 64, 128 and 256 slots, 29 MB, 0.6 s). Larger counts (a
+        # component wider than the arena) still get their NLP when they occur.
+        self.nbv.prebuild(n, len(scenario.obstacles),
+                          4 * scenario.estimation.untracked_max_components)
         self.paths = [PathOptimizer(self.params.path, self.limits, self.detector)
                       for _ in range(n)]
         self._pursue = PursuitParams(stop_distance_m=self.params.pursuit_standoff_m)

@@ -702,6 +702,7 @@ class NBVSolver:
         self.params = params or NBVParams()
         self.invariant = rotation_invariant(detector)
         self._cache: dict[tuple[int, int, int], _NLP] = {}
+        self._slot_cap: int | None = None  # set by prebuild: look-ahead terms stay within it
         # Peak of the detector pattern in the robot frame (for the starts only).
         self._peak = (detector.weights @ detector.offsets) / detector.weights.sum()
 
@@ -716,6 +717,28 @@ class NBVSolver:
                    self.params.max_iter)
         self._cache[key] = nlp
         return nlp, 1e3 * (time.perf_counter() - t)
+
+    def prebuild(self, n: int, n_obs: int, max_components: int) -> float:
+        """Build now every NLP that ``n`` robots and a mixture of ``max_components`` can need.
+
+        Built lazily, a shape is built the first time a robot's pruned term
+        count crosses its power of two, which can be minutes into an episode:
+        in paper-multi (seed 0) the 256-slot NLP, 16.4 MB of live heap (about
+        64 KB per slot for 5 robots), was first needed at t = 152 s, the step
+        in the memory of a long run. The cache is bounded (one NLP per power
+        of two up to ``max_components``); building it up front puts that memory
+        before the first planning step. Returns the build time, ms.
+        """
+        k = _bucket(self.params.min_terms)
+        top = _bucket(max(int(max_components), self.params.min_terms))
+        ms = 0.0
+        while k <= top:
+            ms += self._nlp(n, k, n_obs)[1]
+            k *= 2
+        # Look-ahead terms only fill what the prebuilt shapes leave (they would
+        # otherwise double the largest shape for a few terms).
+        self._slot_cap = top * (self.detector.n_mixands if self.invariant else 1)
+        return ms
 
     # -- data -------------------------------------------------------------------
 
@@ -759,8 +782,11 @@ class NBVSolver:
             pruned += float(bound[~keep].sum())
             order = np.argsort(-bound[keep], kind="stable")
             cols, bound, comp = cols[keep][order], bound[keep][order], comp[keep][order]
-            if self.params.lookahead_m > 0 and owners[i] < 0:  # explorers only
-                la_cols, la_bound, la_comp = self._lookahead_terms(gam, mu, c_i, gap)
+            n_la = self.params.lookahead_terms
+            if self._slot_cap is not None:
+                n_la = min(n_la, self._slot_cap - len(cols))
+            if self.params.lookahead_m > 0 and owners[i] < 0 and n_la > 0:  # explorers only
+                la_cols, la_bound, la_comp = self._lookahead_terms(gam, mu, c_i, gap, n_la)
                 cols = np.concatenate([cols, la_cols])
                 bound = np.concatenate([bound, la_bound])
                 comp = np.concatenate([comp, la_comp])
@@ -790,13 +816,14 @@ class NBVSolver:
                       pruned_bound=pruned, top_points=tops)
 
     def _lookahead_terms(self, gam: np.ndarray, mu: np.ndarray, c_i: np.ndarray,
-                         gap: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                         gap: np.ndarray, count: int
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Look-ahead terms of one robot: the detection kernel blurred by ``N(0, L^2 I)``.
 
         The same columns as the exact terms, with ``S~ + L^2 I`` in place of ``S~``
         (so each term is the exact detection probability of an OI displaced by a
-        further ``N(0, L^2 I)``), for the ``lookahead_terms`` components with the
-        largest bound over the disc. Returns ``(cols, bounds, component index)``.
+        further ``N(0, L^2 I)``), for the ``count`` components with the largest
+        bound over the disc. Returns ``(cols, bounds, component index)``.
         """
         det_, ll = self.detector, self.params.lookahead_m ** 2
         c_la = c_i + ll * np.eye(2)
@@ -817,7 +844,7 @@ class NBVSolver:
             cols = np.stack([gam, mu[:, 0], mu[:, 1], c_la[:, 0, 0], c_la[:, 0, 1],
                              c_la[:, 1, 1]], -1)
             comp = np.arange(len(gam))
-        top = np.argsort(-bound, kind="stable")[: self.params.lookahead_terms]
+        top = np.argsort(-bound, kind="stable")[:count]
         return cols[top], bound[top], comp[top]
 
     # -- the call ---------------------------------------------------------------
