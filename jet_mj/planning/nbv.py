@@ -28,17 +28,18 @@ horizon: once the mass around it has been swept (reshaped by its own
 non-detections), ``P_i`` is flat, the solver leaves the goal where it started,
 and the explorer idles in a cleared region while the undetected OIs sit in
 heavy mass further away (measured on paper-multi: three explorers stayed 6-10 m
-from the one remaining heavy region for 15 s). With ``L > 0`` the objective of
-every exploring (unassigned) robot also gets, for the ``lookahead_terms``
-heaviest components by their bound over its disc, the same closed form with
+from the one remaining heavy region for 15 s). With ``L > 0`` every robot's
+objective also gets, for the ``lookahead_terms`` heaviest components by their
+bound over its disc, the same closed form with
 ``S~_jl + L^2 I`` in place of ``S~_jl``: the detection probability of an OI
 displaced by a further ``N(0, L^2 I)``. It is a smooth, never-flat guide
 towards mass, and small where the exact terms are not: its peak is
 ``sqrt(|S~| / |S~ + L^2 I|)`` of theirs, 0.04 for the ring sensor, a 0.3 m^2
-component and ``L = 4`` m. Assigned robots keep the paper's objective (with
-the look-ahead they were drawn to the edge of their chance constraint more
-often, and the horizon detection rate fell). The constraints are unchanged;
-``NBVSolution.objective`` stays the paper's exact sum.
+component and ``L = 4`` m. Assigned robots get the terms too: they explore
+with their slack, as in the paper (restricted to explorers, 20 paper-multi
+seeds gave a lower horizon detection rate, 0.595 against 0.622, within the
+noise). The constraints are unchanged; ``NBVSolution.objective`` stays the
+paper's exact sum.
 
 Terminal heading. For a rotation-invariant detector (every ``c_l = 0``,
 isotropic ``S_Ol``, the ``paper`` ring) the heading does not enter ``P`` and is
@@ -754,7 +755,6 @@ class NBVSolver:
         ns = det_.n_mixands
         so_det = det(det_.covs)
         kept, bounds_kept, pruned = [], [], 0.0
-        owners = (-1,) * n if problem.assignment is None else problem.assignment.track_of_robot
         for i in range(n):
             disc = problem.discs[i]
             c_i = s + problem.robot_covs[i]  # (j, 2, 2)
@@ -785,7 +785,7 @@ class NBVSolver:
             n_la = self.params.lookahead_terms
             if self._slot_cap is not None:
                 n_la = min(n_la, self._slot_cap - len(cols))
-            if self.params.lookahead_m > 0 and owners[i] < 0 and n_la > 0:  # explorers only
+            if self.params.lookahead_m > 0 and n_la > 0:
                 la_cols, la_bound, la_comp = self._lookahead_terms(gam, mu, c_i, gap, n_la)
                 cols = np.concatenate([cols, la_cols])
                 bound = np.concatenate([bound, la_bound])
