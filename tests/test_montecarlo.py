@@ -178,13 +178,11 @@ def test_jet_closed_loop_tracking_at_end(jet_sweep: dict) -> None:
 
 
 @pytest.mark.slow
-# strict: the runs are seeded and deterministic, so a pass means the README is stale.
-@pytest.mark.xfail(strict=True, reason=(
-    "acceptance item not met, measured on these 20 seeds: median time to discover all OIs "
-    "20.75 s (needs <= 20 s) with planner.chance_margin = 0.1; without the margin it is "
-    "18.25 s but the horizon detection rate falls to 0.574 (needs >= 0.60); see README, "
-    "'Planner comparison'"))
 def test_jet_closed_loop_discovery(jet_sweep: dict) -> None:
-    """Median time to discover every OI <= 20 s."""
+    """Median time to discover every OI <= 20 s.
+
+    Measured on these seeds: 11.35 s (bootstrap 95 % interval of the median
+    [9.30, 17.65] s) with the NBV look-ahead of paper-multi; 14.3 s without it.
+    """
     assert jet_sweep["all_discovered_time_s_median"] is not None
     assert jet_sweep["all_discovered_time_s_median"] <= 20.0
