@@ -273,6 +273,12 @@ def _run_long(monkeypatch: pytest.MonkeyPatch) -> dict:
     print(f"untracked primaries max {probe.primaries.max():.0f} (cap {cap}); "
           f"tracks mean {probe.n_tracks[:k1].mean():.2f} first minute, "
           f"{probe.n_tracks[-k1:].mean():.2f} last")
+    # Work per minute beside the number of tracks it served: a trend would show here.
+    for k in range(0, n_steps - k1 + 1, k1):
+        sl = slice(k, k + k1)
+        print(f"  minute {k // k1 + 1:2d}: path iterations p95 {np.percentile(iters[sl], 95):5.0f},"
+              f" CPU p95 {np.percentile(cpu[sl], 95) * 1e3:6.1f} ms,"
+              f" tracks mean {probe.n_tracks[sl].mean():.2f}")
 
     return {"bad": probe.bad, "result": result, "cap": cap, "primaries_max": probe.primaries.max(),
             "blocks_growth": blk_10 - blk_1, "design_blocks": design_blocks,

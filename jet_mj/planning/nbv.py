@@ -753,31 +753,12 @@ class NBVSolver:
         gam = gm.weights * problem.untracked_scale
         mu, s = gm.means, gm.covs
         ns = det_.n_mixands
-        so_det = det(det_.covs)
         kept, bounds_kept, pruned = [], [], 0.0
         for i in range(n):
             disc = problem.discs[i]
             c_i = s + problem.robot_covs[i]  # (j, 2, 2)
             gap = np.maximum(np.linalg.norm(mu - disc.center_m, axis=1) - disc.radius_m, 0.0)
-            if self.invariant:
-                tot = det_.covs[None] + c_i[:, None]  # (j, l, 2, 2)
-                w = gam[:, None] * det_.weights * np.sqrt(so_det / det(tot))
-                winv = inv(tot)
-                lam = np.linalg.eigvalsh(tot)[..., -1]
-                bound = w * np.exp(-0.5 * gap[:, None] ** 2 / lam)
-                cols = np.stack([w, np.broadcast_to(mu[:, None, 0], w.shape),
-                                 np.broadcast_to(mu[:, None, 1], w.shape), winv[..., 0, 0],
-                                 winv[..., 0, 1], winv[..., 1, 1]], -1).reshape(-1, 6)
-                bound = bound.reshape(-1)
-                comp = np.repeat(np.arange(len(gam)), ns)
-            else:
-                lam = np.linalg.eigvalsh(det_.covs)[:, -1][None] + np.linalg.eigvalsh(c_i)[
-                    :, -1:]
-                reach = np.maximum(gap[:, None] - np.linalg.norm(det_.offsets, axis=1), 0.0)
-                bound = gam * np.sum(det_.weights * np.exp(-0.5 * reach**2 / lam), axis=1)
-                cols = np.stack([gam, mu[:, 0], mu[:, 1], c_i[:, 0, 0], c_i[:, 0, 1],
-                                 c_i[:, 1, 1]], -1)
-                comp = np.arange(len(gam))
+            cols, bound, comp = self._kernel_terms(gam, mu, c_i, gap)
             keep = bound >= self.params.prune_tol
             pruned += float(bound[~keep].sum())
             order = np.argsort(-bound[keep], kind="stable")
@@ -786,7 +767,10 @@ class NBVSolver:
             if self._slot_cap is not None:
                 n_la = min(n_la, self._slot_cap - len(cols))
             if self.params.lookahead_m > 0 and n_la > 0:
-                la_cols, la_bound, la_comp = self._lookahead_terms(gam, mu, c_i, gap, n_la)
+                la_cols, la_bound, la_comp = self._kernel_terms(
+                    gam, mu, c_i + self.params.lookahead_m ** 2 * np.eye(2), gap)
+                top = np.argsort(-la_bound, kind="stable")[:n_la]
+                la_cols, la_bound, la_comp = la_cols[top], la_bound[top], la_comp[top]
                 cols = np.concatenate([cols, la_cols])
                 bound = np.concatenate([bound, la_bound])
                 comp = np.concatenate([comp, la_comp])
@@ -815,20 +799,18 @@ class NBVSolver:
         return _Terms(params=par.reshape(n, -1), n_slots=slots, n_comp=n_comp, scale=scale,
                       pruned_bound=pruned, top_points=tops)
 
-    def _lookahead_terms(self, gam: np.ndarray, mu: np.ndarray, c_i: np.ndarray,
-                         gap: np.ndarray, count: int
-                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Look-ahead terms of one robot: the detection kernel blurred by ``N(0, L^2 I)``.
+    def _kernel_terms(self, gam: np.ndarray, mu: np.ndarray, c: np.ndarray, gap: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One robot's objective terms against components ``(gam_j, mu_j)`` with covariance ``c_j``.
 
-        The same columns as the exact terms, with ``S~ + L^2 I`` in place of ``S~``
-        (so each term is the exact detection probability of an OI displaced by a
-        further ``N(0, L^2 I)``), for the ``count`` components with the largest
-        bound over the disc. Returns ``(cols, bounds, component index)``.
+        ``c`` is ``S_j + Q + Sigma_i`` for the exact terms (plus ``L^2 I`` for the
+        look-ahead ones), ``gap`` each component's distance beyond the robot's disc.
+        Returns the NLP's columns, each term's bound over the disc (for pruning and
+        ranking) and the component index of each term.
         """
-        det_, ll = self.detector, self.params.lookahead_m ** 2
-        c_la = c_i + ll * np.eye(2)
+        det_ = self.detector
         if self.invariant:
-            tot = det_.covs[None] + c_la[:, None]
+            tot = det_.covs[None] + c[:, None]  # (j, l, 2, 2)
             w = gam[:, None] * det_.weights * np.sqrt(det(det_.covs) / det(tot))
             winv = inv(tot)
             lam = np.linalg.eigvalsh(tot)[..., -1]
@@ -836,16 +818,12 @@ class NBVSolver:
             cols = np.stack([w, np.broadcast_to(mu[:, None, 0], w.shape),
                              np.broadcast_to(mu[:, None, 1], w.shape), winv[..., 0, 0],
                              winv[..., 0, 1], winv[..., 1, 1]], -1).reshape(-1, 6)
-            comp = np.repeat(np.arange(len(gam)), det_.n_mixands)
-        else:
-            lam = np.linalg.eigvalsh(det_.covs)[:, -1][None] + np.linalg.eigvalsh(c_la)[:, -1:]
-            reach = np.maximum(gap[:, None] - np.linalg.norm(det_.offsets, axis=1), 0.0)
-            bound = gam * np.sum(det_.weights * np.exp(-0.5 * reach**2 / lam), axis=1)
-            cols = np.stack([gam, mu[:, 0], mu[:, 1], c_la[:, 0, 0], c_la[:, 0, 1],
-                             c_la[:, 1, 1]], -1)
-            comp = np.arange(len(gam))
-        top = np.argsort(-bound, kind="stable")[:count]
-        return cols[top], bound[top], comp[top]
+            return cols, bound, np.repeat(np.arange(len(gam)), det_.n_mixands)
+        lam = np.linalg.eigvalsh(det_.covs)[:, -1][None] + np.linalg.eigvalsh(c)[:, -1:]
+        reach = np.maximum(gap[:, None] - np.linalg.norm(det_.offsets, axis=1), 0.0)
+        bound = gam * np.sum(det_.weights * np.exp(-0.5 * reach**2 / lam), axis=1)
+        cols = np.stack([gam, mu[:, 0], mu[:, 1], c[:, 0, 0], c[:, 0, 1], c[:, 1, 1]], -1)
+        return cols, bound, np.arange(len(gam))
 
     # -- the call ---------------------------------------------------------------
 
