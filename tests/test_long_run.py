@@ -28,7 +28,9 @@ The criteria (chosen before the run, with their reasons):
   (``NBVSolver.prebuild``, same solves, same digest); the printed heap in use
   (glibc ``mallinfo2``) tells live data from the allocator's free pages.
   After, three runs of this file alone: +10.35, +9.51 and +8.38 MB from
-  minute 1 (heap in use +1.96 MB each time).
+  minute 1 (heap in use +1.96 MB each time); with the NBV look-ahead and the
+  path keep-out slot fix, three more: +10.98, +11.34 and +8.50 MB (heap in
+  use +1.2 MB).
 - Planner: timing is printed, never asserted (the machines are shared; a
   speed goal is a benchmark). The bootstrapped one-sided 95 % upper bound on
   p95(last minute) / p95(first minute) of the planning CPU time was 1.148
@@ -38,6 +40,15 @@ The criteria (chosen before the run, with their reasons):
   iterations in the last minute is at most 1.25 times the second minute's
   (the first minute is the start-up transient in which the OIs are found,
   with fewer tracks to plan for).
+- The issue's literal item, p95 in the last minute no worse than in the
+  first, is not met, and not only because of the transient. Measured
+  (deterministic, seed 0, current planner): path IPOPT iterations per step
+  p95 64 in the first minute (1.83 tracks on average), 72 in the second,
+  85 in the last (3.19 tracks); over only the steps with 3 tracks, 55 in the
+  first minute (191 steps) against 86 in the last (486 steps), and CPU p95
+  93.7 against 119.0 ms. Minutes 2 to 10 range from 63 to 94 with no steady
+  trend (printed per minute). Why the later minutes need more iterations at
+  equal track count was not found.
 """
 
 from __future__ import annotations
@@ -244,6 +255,16 @@ def _run_long(monkeypatch: pytest.MonkeyPatch) -> dict:
     second_cpu = cpu[k1:2 * k1] * 1e3
     work = {name: float(np.percentile(x, 95)) for name, x in
             (("first", iters[:k1]), ("second", iters[k1:2 * k1]), ("last", iters[-k1:]))}
+    # The same comparison at equal workload: only the steps in which the team
+    # held as many tracks as it mostly did in the last minute.
+    n_last = int(np.bincount(probe.n_tracks[-k1:].astype(int)).argmax())
+    same_first = probe.n_tracks[:k1] == n_last
+    same_last = probe.n_tracks[-k1:] == n_last
+    work["first_same_tracks"] = float(np.percentile(iters[:k1][same_first], 95)) \
+        if same_first.sum() >= 20 else math.nan
+    work["last_same_tracks"] = float(np.percentile(iters[-k1:][same_last], 95))
+    cpu_same = (float(np.percentile(first_cpu[same_first], 95)) if same_first.sum() >= 20
+                else math.nan, float(np.percentile(last_cpu[same_last], 95)))
     first_wall, last_wall = wall[:k1] * 1e3, wall[-k1:] * 1e3
     upper_first = _bootstrap_p95_ratio_upper(first_cpu, last_cpu, np.random.default_rng(0))
     upper = _bootstrap_p95_ratio_upper(second_cpu, last_cpu, np.random.default_rng(2))
@@ -269,6 +290,10 @@ def _run_long(monkeypatch: pytest.MonkeyPatch) -> dict:
           f"{upper_wall:.3f}")
     print(f"path IPOPT iterations per step, p95: {work['first']:.0f} first minute, "
           f"{work['second']:.0f} second, {work['last']:.0f} last")
+    print(f"steps with {n_last} tracks: {same_first.sum()} in the first minute, "
+          f"{same_last.sum()} in the last; path iterations p95 "
+          f"{work['first_same_tracks']:.0f} first, {work['last_same_tracks']:.0f} last; "
+          f"CPU p95 {cpu_same[0]:.1f} ms first, {cpu_same[1]:.1f} ms last")
     print(f"metrics digest {result.metrics['digest']}")
     print(f"untracked primaries max {probe.primaries.max():.0f} (cap {cap}); "
           f"tracks mean {probe.n_tracks[:k1].mean():.2f} first minute, "
