@@ -13,7 +13,7 @@ run, not fitted to it:
 
 The OI moves deterministically (``targets.deterministic``), so its realised
 path is its expected path. Measured on the bundled scenario (seed 0, 30 s,
-15 horizons): 90th percentile of the distance 0.58 m, 8 crossings (0.53 per
+15 horizons): 90th percentile of the distance 0.59 m, 8 crossings (0.53 per
 horizon), horizon detection 10 of 14.
 """
 
