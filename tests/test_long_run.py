@@ -260,11 +260,13 @@ def _run_long(monkeypatch: pytest.MonkeyPatch) -> dict:
     n_last = int(np.bincount(probe.n_tracks[-k1:].astype(int)).argmax())
     same_first = probe.n_tracks[:k1] == n_last
     same_last = probe.n_tracks[-k1:] == n_last
-    work["first_same_tracks"] = float(np.percentile(iters[:k1][same_first], 95)) \
-        if same_first.sum() >= 20 else math.nan
-    work["last_same_tracks"] = float(np.percentile(iters[-k1:][same_last], 95))
-    cpu_same = (float(np.percentile(first_cpu[same_first], 95)) if same_first.sum() >= 20
-                else math.nan, float(np.percentile(last_cpu[same_last], 95)))
+
+    def p95(x: np.ndarray) -> float:  # NaN below 20 steps: too few for a p95
+        return float(np.percentile(x, 95)) if len(x) >= 20 else math.nan
+
+    work["first_same_tracks"] = p95(iters[:k1][same_first])
+    work["last_same_tracks"] = p95(iters[-k1:][same_last])
+    cpu_same = (p95(first_cpu[same_first]), p95(last_cpu[same_last]))
     first_wall, last_wall = wall[:k1] * 1e3, wall[-k1:] * 1e3
     upper_first = _bootstrap_p95_ratio_upper(first_cpu, last_cpu, np.random.default_rng(0))
     upper = _bootstrap_p95_ratio_upper(second_cpu, last_cpu, np.random.default_rng(2))

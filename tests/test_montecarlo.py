@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from jet_mj.cli import main
 from jet_mj.experiments.comparison import COMPARISON_MD, COMPARISON_PNG, write_comparison
 from jet_mj.experiments.montecarlo import (
+    bootstrap_mean_interval,
     child_seeds,
     read_runs,
     run_montecarlo,
@@ -26,6 +29,15 @@ def test_child_seeds_are_stable_and_distinct() -> None:
     assert a == b[:10]  # adding runs never changes the earlier ones
     assert len(set(b)) == 12
     assert child_seeds(8, 10) != a
+
+
+def test_median_interval_with_runs_that_never_got_there() -> None:
+    """A median whose resamples can be inf: the interval's end is inf, never NaN."""
+    times = [5.0, 6.0, 7.0, 8.0, math.inf, math.inf]
+    lo, hi = bootstrap_mean_interval(times, np.random.default_rng(0), statistic=np.median)
+    assert 5.0 <= lo <= 7.5 and hi == math.inf
+    lo, hi = bootstrap_mean_interval(times[:4], np.random.default_rng(0), statistic=np.median)
+    assert 5.0 <= lo <= hi <= 8.0
 
 
 def test_wilson_interval_known_value() -> None:

@@ -272,13 +272,19 @@ def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[f
 
 
 def bootstrap_mean_interval(values: Sequence[float], rng: np.random.Generator,
-                            n_boot: int = 2000) -> tuple[float, float]:
-    """95 % percentile-bootstrap interval of the mean."""
+                            n_boot: int = 2000, statistic=np.mean) -> tuple[float, float]:
+    """95 % percentile-bootstrap interval of the mean (or of ``statistic``, e.g. ``np.median``).
+
+    Values may be ``inf`` (a run that never got there): then the percentiles are
+    taken at the nearest resample, so an end of the interval is ``inf``, never NaN.
+    """
     x = np.asarray(values, dtype=float)
     if len(x) == 0:
         return (math.nan, math.nan)
-    means = x[rng.integers(0, len(x), size=(n_boot, len(x)))].mean(axis=1)
-    return (float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5)))
+    stats = statistic(x[rng.integers(0, len(x), size=(n_boot, len(x)))], axis=1)
+    method = "linear" if np.all(np.isfinite(stats)) else "nearest"
+    return (float(np.percentile(stats, 2.5, method=method)),
+            float(np.percentile(stats, 97.5, method=method)))
 
 
 def _finite(v: float) -> float | None:
@@ -316,6 +322,10 @@ def summarise(rows: Iterable[dict[str, Any]]) -> dict[str, Any]:
                                                               for d in disc]))
                                              if disc else None),
             "all_discovered_fraction": len(disc_found) / len(ok) if ok else None,
+            # null ends: the resampled median was a run that never found every OI.
+            "all_discovered_time_s_median_ci95": [_finite(v) for v in bootstrap_mean_interval(
+                [d if d is not None else np.inf for d in disc], np.random.default_rng(1),
+                statistic=np.median)],
             "track_loss_rate_per_min_mean": float(np.mean(losses)) if losses else None,
             "track_loss_rate_per_min_ci95": [_finite(v) for v in
                                              bootstrap_mean_interval(losses, rng)],

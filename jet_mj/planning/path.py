@@ -860,8 +860,8 @@ class PathOptimizer:
                     status, ok = f"exception: {err}", False
                 if ok:
                     f_opt = float(out["f"])
-                if ok and (best is None or f_opt < best[0]):
-                    best = (f_opt, w_opt, out, status)
+                    if best is None or f_opt < best[0]:
+                        best = (f_opt, w_opt, out, status)
                 elif best is None:
                     reason = status
             if best is not None:
