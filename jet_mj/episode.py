@@ -303,7 +303,8 @@ def run_episode(
         previous = plan.assignment if plan is not None else None
         plan = planner.plan(planning_info(belief, t_step, new_track=bool(step.confirmed),
                                           faults=fa))
-        acc.plan(t_step, plan.assignment, 1e3 * (time.perf_counter() - plan_start), plan.stats)
+        acc.plan(t_step, plan.assignment, 1e3 * (time.perf_counter() - plan_start), plan.stats,
+                 plan.roles)
         acc.unassigned([t.id for t in confirmed], plan.assignment)
         if fa is not None:
             schedule.count("solver_failure", "forced_failures", int(

@@ -89,6 +89,14 @@ METRICS: tuple[Metric, ...] = (
            description="fraction of horizon_checks in which the assigned robot detected the "
                        "track's OI at that step: the empirical counterpart of 1 - alpha "
                        "(null without checks)"),
+    Metric(name="horizon_checks_hybrid", unit="count",
+           description="the horizon_checks whose robot was in JET's hybrid pursuit at t - dt "
+                       "(its pair was infeasible at the last NBV solve); 0 for the baselines"),
+    Metric(name="horizon_detect_rate_hybrid", unit="",
+           description="horizon_detect_rate over the hybrid checks only (null without them)"),
+    Metric(name="horizon_detect_rate_constrained", unit="",
+           description="horizon_detect_rate over the other checks: for JET, the pairs the "
+                       "chance constraint was planned for (null without them)"),
     Metric(name="role_switches", unit="count",
            description="changes of a robot's assignment (track id or none) between "
                        "consecutive planning steps"),
@@ -287,6 +295,8 @@ class EpisodeMetrics:
         self._tracked_s = 0.0
         self._tracked_now: set[int] = set()
         self.horizon_hits, self.horizon_checks = 0, 0
+        self._hybrid_hits, self._hybrid_checks = 0, 0
+        self._last_roles: tuple[str, ...] = ()
         self.role_switches: list[RoleSwitch] = []
         self._last_assignment: dict[int, int] | None = None
         self._planner_ms: list[float] = []
@@ -368,13 +378,17 @@ class EpisodeMetrics:
         if step_index == 0 or step_index % self.horizon_steps or not self._last_assignment:
             return
         for robot, tid in self._last_assignment.items():
-            self.horizon_checks += 1
             j = self.track_truth.get(tid)
-            self.horizon_hits += int(j is not None and (robot, j) in detected_pairs)
+            hit = int(j is not None and (robot, j) in detected_pairs)
+            self.horizon_checks += 1
+            self.horizon_hits += hit
+            if robot < len(self._last_roles) and self._last_roles[robot].startswith("pursuit"):
+                self._hybrid_checks += 1
+                self._hybrid_hits += hit
 
     def plan(self, t_s: float, assignment: dict[int, int], planner_ms: float,
-             stats: dict[str, Any]) -> None:
-        """One planning step: its assignment, its wall time and the planner's stage stats."""
+             stats: dict[str, Any], roles: tuple[str, ...] = ()) -> None:
+        """One planning step: its assignment, wall time, the planner's stage stats and roles."""
         if self._last_assignment is not None:
             for robot in range(self.n):
                 before, after = self._last_assignment.get(robot), assignment.get(robot)
@@ -382,6 +396,7 @@ class EpisodeMetrics:
                     self.role_switches.append(RoleSwitch(t_s=t_s, robot=robot, before=before,
                                                          after=after))
         self._last_assignment = dict(assignment)
+        self._last_roles = tuple(roles)
         self._planner_ms.append(planner_ms)
         if "nbv_ms" in stats:
             self._nbv_ms.append(float(stats["nbv_ms"]))
@@ -427,6 +442,13 @@ class EpisodeMetrics:
             "horizon_checks": self.horizon_checks,
             "horizon_detect_rate": (self.horizon_hits / self.horizon_checks
                                     if self.horizon_checks else None),
+            "horizon_checks_hybrid": self._hybrid_checks,
+            "horizon_detect_rate_hybrid": (self._hybrid_hits / self._hybrid_checks
+                                           if self._hybrid_checks else None),
+            "horizon_detect_rate_constrained": (
+                (self.horizon_hits - self._hybrid_hits)
+                / (self.horizon_checks - self._hybrid_checks)
+                if self.horizon_checks > self._hybrid_checks else None),
             "role_switches": len(self.role_switches),
             "constraint_slack_min": self._slack_min,
             "hybrid_fallbacks": int(planner_summary.get("hybrid_fallbacks", 0)),

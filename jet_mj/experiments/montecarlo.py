@@ -291,6 +291,28 @@ def _finite(v: float) -> float | None:
     return float(v) if v is not None and math.isfinite(v) else None
 
 
+def _hybrid_split(ok: list[dict[str, Any]], hits: int, checks: int) -> dict[str, Any]:
+    """The pooled horizon checks split into JET's hybrid pursuits and the rest.
+
+    Empty when a run predates the split (``horizon_checks_hybrid`` missing).
+    """
+    if not ok or any(not _is_int(m.get("horizon_checks_hybrid")) for m in ok):
+        return {}
+    h_checks = sum(m["horizon_checks_hybrid"] for m in ok)
+    h_hits = sum(round(m["horizon_detect_rate_hybrid"] * m["horizon_checks_hybrid"])
+                 for m in ok if m["horizon_checks_hybrid"])
+    c_hits, c_checks = hits - h_hits, checks - h_checks
+    return {
+        "horizon_checks_hybrid": h_checks,
+        "horizon_detect_rate_hybrid": _finite(h_hits / h_checks) if h_checks else None,
+        "horizon_detect_rate_hybrid_ci95": [_finite(v) for v in wilson_interval(h_hits,
+                                                                                h_checks)],
+        "horizon_detect_rate_constrained": _finite(c_hits / c_checks) if c_checks else None,
+        "horizon_detect_rate_constrained_ci95": [_finite(v) for v in
+                                                 wilson_interval(c_hits, c_checks)],
+    }
+
+
 def summarise(rows: Iterable[dict[str, Any]]) -> dict[str, Any]:
     """Per planner: pooled rates with Wilson intervals, means with bootstrap intervals."""
     by_planner: dict[str, list[dict[str, Any]]] = {}
@@ -304,6 +326,7 @@ def summarise(rows: Iterable[dict[str, Any]]) -> dict[str, Any]:
                    if m["horizon_checks"])
         checks = sum(m["horizon_checks"] for m in ok)
         tracked = sum(all(m["tracked_at_end"]) for m in ok)
+        hybrid = _hybrid_split(ok, hits, checks)
         disc = [m["all_discovered_time_s"] for m in ok]
         disc_found = [d for d in disc if d is not None]
         fails = sum(m["solver_failures"] for m in ok)
@@ -315,6 +338,7 @@ def summarise(rows: Iterable[dict[str, Any]]) -> dict[str, Any]:
             "horizon_detect_rate": _finite(hits / checks) if checks else None,
             "horizon_detect_rate_ci95": [_finite(v) for v in wilson_interval(hits, checks)],
             "horizon_checks": checks,
+            **hybrid,
             "all_tracked_at_end_fraction": tracked / len(ok) if ok else None,
             "all_tracked_at_end_ci95": [_finite(v) for v in wilson_interval(tracked, len(ok))],
             # Runs that never discover every OI count as +inf: the median stays honest.
