@@ -115,3 +115,25 @@ def test_check_levels_sorts_and_rejects() -> None:
         check_levels([])
     with pytest.raises(ScenarioError, match="--levels"):
         check_levels([float("nan")])
+
+
+def test_split_into_constrained_pairs_and_hybrid_pursuits() -> None:
+    def ok(rate, checks, h_rate, h_checks):
+        return {"status": "ok", "metrics": {
+            "horizon_detect_rate": rate, "horizon_checks": checks,
+            "horizon_detect_rate_hybrid": h_rate, "horizon_checks_hybrid": h_checks,
+            "constraint_slack_min": None, "hybrid_fallbacks": 0}}
+    # Run 1: 6 of 10 hits, 1 of 4 hybrid; run 2: 3 of 4 hits, no hybrid check.
+    row = calibration._level_row(0.65, "jet", [ok(0.6, 10, 0.25, 4), ok(0.75, 4, None, 0)])
+    assert (row["hybrid_checks"], row["hybrid_empirical"]) == (4, 0.25)
+    assert row["constrained_checks"] == 10 and row["constrained_empirical"] == 8 / 10
+    lo, hi = row["constrained_wilson_ci95"]
+    assert lo < 0.8 < hi
+    table = calibration.format_table({"levels": [row]})
+    assert "0.800 [0.490, 0.943] (10)" in table and "| 0.250 (4) |" in table
+    # A run from before the split leaves the row without it, and the table as it was.
+    old = ok(0.5, 2, 0.0, 0)
+    del old["metrics"]["horizon_checks_hybrid"]
+    row_old = calibration._level_row(0.65, "jet", [old])
+    assert "constrained_empirical" not in row_old
+    assert "constrained pairs" not in calibration.format_table({"levels": [row_old]})

@@ -107,6 +107,30 @@ def _level_row(level: float, planner: str, rows: list[dict[str, Any]]) -> dict[s
         "constraint_slack_min": min((m["constraint_slack_min"] for m in ok
                                      if m["constraint_slack_min"] is not None), default=None),
         "hybrid_fallbacks": sum(int(m["hybrid_fallbacks"]) for m in ok),
+        **_split_row(ok, n_hits, n_checks),
+    }
+
+
+def _split_row(ok: list[dict[str, Any]], n_hits: int, n_checks: int) -> dict[str, Any]:
+    """The level's checks split into the chance-constrained pairs and JET's hybrid pursuits.
+
+    The constrained pairs are those the guarantee is planned for; a pair whose
+    constraint was infeasible at the last NBV solve is pursued instead (hybrid).
+    Empty when a run predates the split.
+    """
+    if any("horizon_checks_hybrid" not in m for m in ok):
+        return {}
+    h_checks = sum(int(m["horizon_checks_hybrid"]) for m in ok)
+    h_hits = sum(round(m["horizon_detect_rate_hybrid"] * m["horizon_checks_hybrid"])
+                 for m in ok if m["horizon_checks_hybrid"])
+    c_hits, c_checks = n_hits - h_hits, n_checks - h_checks
+    return {
+        "hybrid_checks": h_checks,
+        "hybrid_empirical": h_hits / h_checks if h_checks else None,
+        "constrained_checks": c_checks,
+        "constrained_empirical": c_hits / c_checks if c_checks else None,
+        "constrained_wilson_ci95": (list(wilson_interval(c_hits, c_checks)) if c_checks
+                                    else [None, None]),
     }
 
 
@@ -123,6 +147,15 @@ def plot_calibration(rows: Sequence[dict[str, Any]], *, title: str = ""):
     hi = [r["wilson_ci95"][1] - r["empirical"] for r in rows if r["empirical"] is not None]
     ax.errorbar(xs, ys, yerr=[lo, hi], fmt="o-", color="C0", capsize=4, lw=1.5,
                 label="pooled horizon detection rate\n(95 % Wilson interval)")
+    split = [r for r in rows if r.get("constrained_empirical") is not None]
+    if split:
+        ys_c = [r["constrained_empirical"] for r in split]
+        ci = [r["constrained_wilson_ci95"] for r in split]
+        ax.errorbar([r["nominal"] + 0.006 for r in split], ys_c,
+                    yerr=[[y - c[0] for y, c in zip(ys_c, ci, strict=True)],
+                          [c[1] - y for y, c in zip(ys_c, ci, strict=True)]],
+                    fmt="s--", color="C1", capsize=3, lw=1.2,
+                    label="chance-constrained pairs only\n(hybrid pursuits left out)")
     for r in rows:
         if r["empirical"] is not None:
             ax.annotate(f"{r['horizon_checks']}", (r["nominal"], r["empirical"]),
@@ -217,16 +250,34 @@ def run_calibration(scenario: str, *, levels: Sequence[float], runs: int, out_di
     return report
 
 
+def _rate_cell(row: dict[str, Any], kind: str) -> str:
+    rate, checks = row.get(f"{kind}_empirical"), row.get(f"{kind}_checks", 0)
+    if rate is None:
+        return f"n/a ({checks})"
+    ci = row.get(f"{kind}_wilson_ci95")
+    band = f" [{ci[0]:.3f}, {ci[1]:.3f}]" if ci and ci[0] is not None else ""
+    return f"{rate:.3f}{band} ({checks})"
+
+
 def format_table(report: dict[str, Any]) -> str:
     """The calibration as a markdown table."""
-    lines = ["| nominal 1 - alpha | empirical (pooled) | 95 % Wilson | run-clustered 95 % | "
-             "checks | runs |", "|---|---|---|---|---|---|"]
+    split = all(r.get("constrained_checks") is not None for r in report["levels"])
+    head = ("| nominal 1 - alpha | empirical (pooled) | 95 % Wilson | run-clustered 95 % | "
+            "checks | runs |")
+    rule = "|---|---|---|---|---|---|"
+    if split:
+        head += " constrained pairs: empirical [Wilson] (checks) | hybrid pursuits: rate (checks) |"
+        rule += "---|---|"
+    lines = [head, rule]
     for r in report["levels"]:
         emp = "n/a" if r["empirical"] is None else f"{r['empirical']:.3f}"
         wil = ("n/a" if r["empirical"] is None
                else f"[{r['wilson_ci95'][0]:.3f}, {r['wilson_ci95'][1]:.3f}]")
         clu = ("n/a" if r["run_clustered_ci95"][0] is None
                else f"[{r['run_clustered_ci95'][0]:.3f}, {r['run_clustered_ci95'][1]:.3f}]")
-        lines.append(f"| {r['nominal']:g} | {emp} | {wil} | {clu} | {r['horizon_checks']} | "
-                     f"{r['runs']} ({r['errors']} errors) |")
+        line = (f"| {r['nominal']:g} | {emp} | {wil} | {clu} | {r['horizon_checks']} | "
+                f"{r['runs']} ({r['errors']} errors) |")
+        if split:
+            line += f" {_rate_cell(r, 'constrained')} | {_rate_cell(r, 'hybrid')} |"
+        lines.append(line)
     return "\n".join(lines)
