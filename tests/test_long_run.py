@@ -7,7 +7,8 @@ the untracked mixture's size; a wrapper times every ``planner.plan`` call. No
 Rerun, video or trajectory recorder is attached, and the episode's own logs
 are preallocated arrays.
 
-The criteria (chosen before the run, with their reasons):
+The criteria, with their reasons (the planner criterion was revised after an
+instrumented run, whose figures are below):
 
 - Python objects are printed beside the RSS but not judged: on one 600 s run
   they grew by +41,282 blocks from minute 1 to 10 against +34,858 accounted for
@@ -32,23 +33,32 @@ The criteria (chosen before the run, with their reasons):
   path keep-out slot fix, three more: +10.98, +11.34 and +8.50 MB (heap in
   use +1.2 MB).
 - Planner: timing is printed, never asserted (the machines are shared; a
-  speed goal is a benchmark). The bootstrapped one-sided 95 % upper bound on
-  p95(last minute) / p95(first minute) of the planning CPU time was 1.148
-  (earlier planner), 1.40 in a fresh-clone CI run and 1.106 in the next run
-  of the same commit: machine drift, not the planner, decides it. What is
-  asserted is deterministic: the p95 over steps of the path solves' IPOPT
-  iterations in the last minute is at most 1.25 times the second minute's
-  (the first minute is the start-up transient in which the OIs are found,
-  with fewer tracks to plan for).
-- The issue's literal item, p95 in the last minute no worse than in the
-  first, is not met, and not only because of the transient. Measured
-  (deterministic, seed 0, current planner): path IPOPT iterations per step
-  p95 64 in the first minute (1.83 tracks on average), 72 in the second,
-  85 in the last (3.19 tracks); over only the steps with 3 tracks, 55 in the
-  first minute (191 steps) against 86 in the last (486 steps), and CPU p95
-  93.7 against 119.0 ms. Minutes 2 to 10 range from 63 to 94 with no steady
-  trend (printed per minute). Why the later minutes need more iterations at
-  equal track count was not found.
+  speed goal is a benchmark; the bootstrap bound on the CPU p95 ratio moved
+  from 1.106 to 1.40 between two runs of one commit). What is asserted is
+  deterministic solver work: for each kind of path solve (exploring or
+  tracking, warm or cold start) with 20 or more solves in both minutes, the
+  p95 of IPOPT iterations in the last minute is no worse than in the first,
+  up to 2.5 bootstrap standard errors of the difference (the p95 of a few
+  hundred solves has sampling spread; 2.5 is Bonferroni over four one-sided
+  comparisons at about 2.5 % in all).
+- Why per solve and not per planning step. The step-level p95 (printed) was
+  64 iterations in the first minute and 85 in the last (seed 0), and 55
+  against 86 over the steps with three tracks, but the minutes carry
+  different work, not a slower planner. Instrumented (every solve logged):
+  in the first minute more pairs are infeasible and their robots pursue,
+  which solves no path (1.38 pursuing robots per three-track NBV step in
+  minute 1, 0.28 in minute 10, so 3.6 against 4.7 path solves per step);
+  and the p95 of 600 steps lies on the line between the 35 NBV steps of a
+  minute (every goal changes, every path starts cold) and the ordinary
+  steps, so it is set by the cheapest NBV steps in one minute and by
+  keep-out drops in another. Per kind the work is flat: exploring warm p95
+  11 / 11, exploring cold 21 / 18, tracking warm 19 / 18, tracking cold
+  49 / 44 (first / last minute); the untracked mixture held 101 and 102
+  components. Keep-out drops (an OI closing on a robot that cannot reverse
+  makes the keep-out infeasible; the solve is repeated without it) are
+  printed per 1000 tracking solves and minute, not judged: 3.7 in minute 1
+  and 12.3 in minute 10 on seed 0, 3 to 20 events a minute with no steady
+  trend (minutes 5 to 7: 5 to 7), too few on one seed to call one.
 """
 
 from __future__ import annotations
@@ -201,16 +211,30 @@ def _run_long(monkeypatch: pytest.MonkeyPatch) -> dict:
     cpu = np.zeros(n_steps)
     iters = np.zeros(n_steps)  # IPOPT iterations of every path solve in a step
     calls = [0]
+    # Per step and robot (preallocated, so the probe does not grow the RSS it
+    # measures): path-solve iterations, warm start, keep-out dropped, CPU ms, and
+    # the role (_ROLE_CODES) from the step's plan; solved marks a path solve.
+    n_robots = scenario.robots.count
+    per = {"solved": np.zeros((n_steps, n_robots), bool),
+           "iters": np.zeros((n_steps, n_robots)), "warm": np.zeros((n_steps, n_robots), bool),
+           "dropped": np.zeros((n_steps, n_robots), bool),
+           "cpu_ms": np.zeros((n_steps, n_robots)), "role": np.zeros((n_steps, n_robots), int)}
     original = episode_mod.make_planner
 
     def timed_planner(s):
         planner = original(s)
         plan = planner.plan
-        for opt in planner.paths:
-            def counted(*a, _solve=opt.solve, **kw):
+        for i, opt in enumerate(planner.paths):
+            def counted(*a, _solve=opt.solve, _opt=opt, _i=i, **kw):
+                dropped, c0 = _opt.stats.keepout_dropped, time.process_time()
                 sol = _solve(*a, **kw)
-                if calls[0] < n_steps:
-                    iters[calls[0]] += sol.iterations
+                k = calls[0]
+                if k < n_steps:
+                    iters[k] += sol.iterations
+                    per["solved"][k, _i], per["iters"][k, _i] = True, sol.iterations
+                    per["warm"][k, _i] = sol.warm_started
+                    per["dropped"][k, _i] = _opt.stats.keepout_dropped > dropped
+                    per["cpu_ms"][k, _i] = 1e3 * (time.process_time() - c0)
                 return sol
 
             opt.solve = counted
@@ -221,6 +245,7 @@ def _run_long(monkeypatch: pytest.MonkeyPatch) -> dict:
             k = calls[0]
             if k < n_steps:
                 wall[k], cpu[k] = time.perf_counter() - w0, time.process_time() - c0
+                per["role"][k] = [_ROLE_CODES.get(r.split(" ")[0], 0) for r in out.roles]
             calls[0] += 1
             return out
 
@@ -249,6 +274,9 @@ def _run_long(monkeypatch: pytest.MonkeyPatch) -> dict:
     # The episode's preallocated logs (times, poses, estimates, covariances,
     # OI states, references), whose pages are touched as rows are written.
     row_bytes = 8 * (1 + n * 3 + n * 3 + n * 9 + m * 4 + n * 2)
+    # and this test's own per-step arrays, filled the same way.
+    row_bytes += wall[0].nbytes + cpu[0].nbytes + iters[0].nbytes + sum(
+        v[0].nbytes for v in per.values())
     design_rss = row_bytes * (n_steps - k1) + 32 * floats + 256 * switches
     design_blocks = floats + 4 * switches  # a RoleSwitch: object, __dict__, t_s, slack
     first_cpu, last_cpu = cpu[:k1] * 1e3, cpu[-k1:] * 1e3
@@ -296,6 +324,26 @@ def _run_long(monkeypatch: pytest.MonkeyPatch) -> dict:
           f"{same_last.sum()} in the last; path iterations p95 "
           f"{work['first_same_tracks']:.0f} first, {work['last_same_tracks']:.0f} last; "
           f"CPU p95 {cpu_same[0]:.1f} ms first, {cpu_same[1]:.1f} ms last")
+    per_kind = _per_kind_work(per, k1)
+    for kind, row in per_kind.items():
+        print(f"path solves, {kind}: {row['n_first']} in the first minute, {row['n_last']} in "
+              f"the last; iterations p95 {row['first']:.0f} first, {row['last']:.0f} last "
+              f"(bootstrap s.e. of the difference {row['se']:.1f}); CPU p95 "
+              f"{row['cpu_first']:.1f} ms first, {row['cpu_last']:.1f} ms last")
+    for role, code in _ROLE_CODES.items():
+        for warm in (True, False):
+            cells = []
+            for j in range(n_steps // k1):
+                kind = _kind(per, code, warm)[j * k1:(j + 1) * k1]
+                x = per["iters"][j * k1:(j + 1) * k1][kind]
+                cells.append(f"{np.percentile(x, 95):.0f}" if len(x) >= 20 else "-")
+            print(f"  {role}, {'warm' if warm else 'cold'}: iterations p95 by minute "
+                  + " ".join(cells))
+    tracking = per["solved"] & (per["role"] == _ROLE_CODES["tracking"])
+    rate = [1e3 * per["dropped"][j * k1:(j + 1) * k1][tracking[j * k1:(j + 1) * k1]].mean()
+            for j in range(n_steps // k1)]
+    print("keep-out dropped per 1000 tracking path solves, by minute: "
+          + ", ".join(f"{r:.1f}" for r in rate))
     print(f"metrics digest {result.metrics['digest']}")
     print(f"untracked primaries max {probe.primaries.max():.0f} (cap {cap}); "
           f"tracks mean {probe.n_tracks[:k1].mean():.2f} first minute, "
@@ -310,7 +358,42 @@ def _run_long(monkeypatch: pytest.MonkeyPatch) -> dict:
     return {"bad": probe.bad, "result": result, "cap": cap, "primaries_max": probe.primaries.max(),
             "blocks_growth": blk_10 - blk_1, "design_blocks": design_blocks,
             "rss_growth": rss_10 - rss_1, "design_rss": design_rss, "upper": upper,
-            "work": work}
+            "work": work, "per_kind": per_kind}
+
+
+_ROLE_CODES = {"exploring": 1, "tracking": 2}  # the planner's role labels, first word
+
+
+def _kind(per: dict[str, np.ndarray], role_code: int, warm: bool) -> np.ndarray:
+    """(steps, robots) mask of the path solves of one kind."""
+    return per["solved"] & (per["role"] == role_code) & (per["warm"] == warm)
+
+
+def _per_kind_work(per: dict[str, np.ndarray], k1: int) -> dict[str, dict]:
+    """Path-solve iterations per kind (role x warm/cold), first minute against the last.
+
+    The p95's sampling spread comes from a bootstrap of each minute's solves
+    (2,000 resamples, seeded): ``se`` is the standard deviation of
+    ``p95(last) - p95(first)`` over them.
+    """
+    rng = np.random.default_rng(3)
+    out = {}
+    for role, code in _ROLE_CODES.items():
+        for warm in (True, False):
+            kind = _kind(per, code, warm)
+            first, last = per["iters"][:k1][kind[:k1]], per["iters"][-k1:][kind[-k1:]]
+            if min(len(first), len(last)) < 20:
+                continue
+            cpu_f, cpu_l = per["cpu_ms"][:k1][kind[:k1]], per["cpu_ms"][-k1:][kind[-k1:]]
+            boot = (np.percentile(last[rng.integers(0, len(last), (2000, len(last)))], 95, axis=1)
+                    - np.percentile(first[rng.integers(0, len(first), (2000, len(first)))], 95,
+                                    axis=1))
+            out[f"{role}, {'warm' if warm else 'cold'}"] = {
+                "n_first": len(first), "n_last": len(last),
+                "first": float(np.percentile(first, 95)), "last": float(np.percentile(last, 95)),
+                "se": float(np.std(boot)), "cpu_first": float(np.percentile(cpu_f, 95)),
+                "cpu_last": float(np.percentile(cpu_l, 95))}
+    return out
 
 
 @pytest.mark.slow
@@ -337,7 +420,10 @@ def test_rss_flat_after_the_first_minute(long_run: dict) -> None:
 
 
 @pytest.mark.slow
-def test_planner_work_last_minute_no_worse_than_second(long_run: dict) -> None:
+def test_planner_work_per_solve_last_minute_no_worse_than_first(long_run: dict) -> None:
     # Deterministic (the run is seeded): solver work, not time; see the docstring.
-    work = long_run["work"]
-    assert work["last"] <= 1.25 * work["second"], work
+    # Four one-sided comparisons at z = 2.5 (Bonferroni, about 2.5 % in all).
+    per_kind = long_run["per_kind"]
+    assert {"exploring, warm", "tracking, warm"} <= set(per_kind), per_kind
+    for kind, row in per_kind.items():
+        assert row["last"] <= row["first"] + 2.5 * row["se"], (kind, row)

@@ -1,20 +1,34 @@
-"""paper-single shows the paper's Fig. SingleRobot behaviour (issue 4's acceptance).
+"""paper-single and the paper's Fig. SingleRobot behaviour (issue 4's acceptance).
 
 The paper (Sec. V-A and V-B): "the robot strays away from the expected OI path
 to explore the surrounding area", and "the robotic agent's path crosses the
 OI's expected path approximately at each time horizon T". Both are qualitative;
-this test makes them checkable with definitions fixed before looking at the
-run, not fitted to it:
+this test makes them checkable:
 
-- *leaves the path*: for at least 10 % of the episode the robot is more than
-  0.3 m (half the detector's 0.6 m standard deviation) from the OI's path;
-- *crosses about once per horizon*: the number of side changes across the OI's
-  path (``oi_path_crossings``, 5 cm hysteresis) per horizon lies in [0.5, 1.5].
+- *leaves the path*: for at least 10 % of the time the robot is more than
+  0.3 m (half the detector's 0.6 m standard deviation) farther from the OI's
+  path than the bodies' keep-out radius (robot footprint + OI radius + the
+  path keep-out margin, 0.4 m), i.e. beyond 0.7 m;
+- *crosses about once per horizon*: the side changes across the OI's path
+  (``oi_path_crossings``, 5 cm hysteresis) per horizon lie in [0.5, 1.5].
 
-The OI moves deterministically (``targets.deterministic``), so its realised
-path is its expected path. Measured on the bundled scenario (seed 0, 30 s,
-15 horizons): 90th percentile of the distance 0.59 m, 8 crossings (0.53 per
-horizon), horizon detection 10 of 14.
+Both are pooled over seeds 0 to 4 of the bundled scenario (the OI moves
+deterministically, so its realised path is its expected path; the seed moves
+the sensing and localisation noise).
+
+The first criterion used to be "more than 0.3 m from the path". Once the
+path keep-out existed (the robot may not come closer than 0.4 m to the OI),
+a robot riding beside its OI met it at every seed, so the check could not
+fail; it now counts distance beyond the keep-out.
+
+**The behaviour is not reproduced, so this is a strict expected failure.**
+Measured (30 s, 15 horizons per seed): on seed 0, 8 crossings (0.53 per
+horizon) and a 90th-percentile distance of 0.59 m; on seeds 1 to 9, 0 to 4
+crossings (0.00 to 0.27 per horizon; 0 on six of them) and 90th
+percentiles of 0.38 to 0.48 m: the robot rides beside its OI at the
+keep-out distance and does not leave to explore. Seed 0, the only one the
+earlier version of this test ran, is the exception. Study 1 (control
+authority, ``tests/test_studies.py``) is the same scenario at three speeds.
 """
 
 from __future__ import annotations
@@ -24,19 +38,44 @@ import pytest
 
 from jet_mj.episode import run_episode
 from jet_mj.experiments.studies import oi_path_crossings, point_to_polyline_distance
+from jet_mj.planning.jet import JetParams
 from jet_mj.scenario import load_scenario
+
+SEEDS = range(5)
+
+
+@pytest.fixture(scope="module")
+def runs() -> list[dict]:
+    out = []
+    for seed in SEEDS:
+        result = run_episode(load_scenario("paper-single", [f"seed={seed}"]))
+        s = result.scenario
+        robot = result.robot_poses[:, 0, :2]
+        oi = result.target_states[:, 0, :2]
+        keepout = s.robots.footprint_radius_m + s.targets.radius_m + JetParams().keepout_margin_m
+        out.append({"seed": seed, "to_path": point_to_polyline_distance(robot, oi),
+                    "keepout_m": keepout, "crossings": oi_path_crossings(robot, oi),
+                    "horizons": result.times_s[-1] / s.planner.horizon_s,
+                    "failures": result.metrics["solver_failures"]})
+    for r in out:
+        print(f"seed {r['seed']}: {r['crossings']} crossings in {r['horizons']:.0f} horizons, "
+              f"p90 distance {np.percentile(r['to_path'], 90):.2f} m, beyond "
+              f"{r['keepout_m'] + 0.3:.2f} m {np.mean(r['to_path'] > r['keepout_m'] + 0.3):.0%}")
+    return out
 
 
 @pytest.mark.slow
-def test_paper_single_robot_explores_and_crosses_the_oi_path() -> None:
-    result = run_episode(load_scenario("paper-single"))
-    robot = result.robot_poses[:, 0, :2]
-    oi = result.target_states[:, 0, :2]
-    horizons = result.times_s[-1] / result.scenario.planner.horizon_s
-    to_path = point_to_polyline_distance(robot, oi)
-    crossings = oi_path_crossings(robot, oi)
-    summary = (f"p90 distance {np.percentile(to_path, 90):.2f} m, {crossings} crossings in "
-               f"{horizons:.0f} horizons")
-    assert np.mean(to_path > 0.3) >= 0.10, summary
-    assert 0.5 <= crossings / horizons <= 1.5, summary
-    assert result.metrics["solver_failures"] == 0, summary
+def test_paper_single_solves_without_failures(runs: list[dict]) -> None:
+    assert all(r["failures"] == 0 for r in runs), [r["failures"] for r in runs]
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason=(
+    "paper-single does not show Fig. SingleRobot: on seeds 1-9 the robot rides beside its "
+    "OI at the keep-out distance (0-4 crossings in 15 horizons); see the module docstring"))
+def test_paper_single_robot_explores_and_crosses_the_oi_path(runs: list[dict]) -> None:
+    away = np.mean(np.concatenate([r["to_path"] > r["keepout_m"] + 0.3 for r in runs]))
+    per_horizon = sum(r["crossings"] for r in runs) / sum(r["horizons"] for r in runs)
+    summary = f"time beyond the keep-out + 0.3 m {away:.0%}, {per_horizon:.2f} crossings/horizon"
+    assert away >= 0.10, summary
+    assert 0.5 <= per_horizon <= 1.5, summary
