@@ -27,8 +27,14 @@ horizon) and a 90th-percentile distance of 0.59 m; on seeds 1 to 9, 0 to 4
 crossings (0.00 to 0.27 per horizon; 0 on six of them) and 90th
 percentiles of 0.38 to 0.48 m: the robot rides beside its OI at the
 keep-out distance and does not leave to explore. Seed 0, the only one the
-earlier version of this test ran, is the exception. Study 1 (control
-authority, ``tests/test_studies.py``) is the same scenario at three speeds.
+earlier version of this test ran, is the exception. The keep-out is not
+what holds it: with the keep-out off (``JetParams(keepout_margin_m=-1)``)
+seeds 0 to 4 cross 0 times and stay closer still (90th percentiles 0.20 to
+0.25 m). A horizon of 4 s or a detector std of 0.3 m makes the constraint
+infeasible at almost every solve, and the robot pursues (0 to 2
+crossings). Why the path OCP finds nothing worth leaving for was not
+established. Study 1 (control authority, ``tests/test_studies.py``) is the
+same scenario at three speeds.
 """
 
 from __future__ import annotations
