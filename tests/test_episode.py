@@ -63,3 +63,28 @@ def test_cli_run_writes_outputs_and_resolved_scenario_repeats(tmp_path: Path) ->
     metrics2 = json.loads((again / "metrics.json").read_text())
     assert deterministic_part(metrics2) == deterministic_part(metrics)
     assert not (again / "recording.rrd").exists()
+
+
+def test_horizon_checks_split_by_the_role_at_t_minus_dt() -> None:
+    """A check counts as hybrid when its robot was pursuing at the previous planning step."""
+    from types import SimpleNamespace
+
+    from jet_mj.metrics import EpisodeMetrics
+    acc = EpisodeMetrics(n_robots=2, n_targets=2, dt_s=0.5, horizon_s=1.0,
+                         initially_tracked=False)
+    for tid, xy in ((7, [0.0, 0.0]), (8, [5.0, 5.0])):
+        acc.confirmed(0.0, tid, np.array(xy), np.array([[0.0, 0.0], [5.0, 5.0]]))
+    # Robot 0 tracks OI 0 (track 7) under the constraint, robot 1 pursues OI 1 (track 8).
+    acc.plan(0.5, {0: 7, 1: 8}, 1.0, {}, ("tracking 7", "pursuit 8"))
+    acc.horizon_step(2, {(0, 0), (1, 1)})       # both seen
+    acc.plan(1.0, {0: 7, 1: 8}, 1.0, {}, ("tracking 7", "pursuit 8"))
+    acc.horizon_step(4, {(0, 0)})               # the pursuer missed
+    acc.plan(1.5, {0: 7, 1: 8}, 1.0, {}, ("tracking 7", "tracking 8"))
+    acc.horizon_step(6, set())                  # both missed; robot 1 is constrained now
+    m = acc.finish(header={"schema_version": 1, "scenario": "x", "seed": 0, "planner": "jet",
+                           "duration_s": 3.0, "n_robots": 2, "n_targets": 2},
+                   track_counters=SimpleNamespace(gated_out=0, confirmed=2, lost=0),
+                   planner_summary={}, mujoco_warnings=0, wall_time_s=1.0)
+    assert (m["horizon_checks"], m["horizon_detect_rate"]) == (6, 3 / 6)
+    assert (m["horizon_checks_hybrid"], m["horizon_detect_rate_hybrid"]) == (2, 1 / 2)
+    assert m["horizon_detect_rate_constrained"] == 2 / 4
