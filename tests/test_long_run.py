@@ -31,7 +31,8 @@ instrumented run, whose figures are below):
   After, three runs of this file alone: +10.35, +9.51 and +8.38 MB from
   minute 1 (heap in use +1.96 MB each time); with the NBV look-ahead and the
   path keep-out slot fix, three more: +10.98, +11.34 and +8.50 MB (heap in
-  use +1.2 MB).
+  use +1.2 MB); with this test's per-solve arrays (counted in the design
+  allowance), +8.84 MB.
 - Planner: timing is printed, never asserted (the machines are shared; a
   speed goal is a benchmark; the bootstrap bound on the CPU p95 ratio moved
   from 1.106 to 1.40 between two runs of one commit). What is asserted is
@@ -53,8 +54,11 @@ instrumented run, whose figures are below):
   steps, so it is set by the cheapest NBV steps in one minute and by
   keep-out drops in another. Per kind the work is flat: exploring warm p95
   11 / 11, exploring cold 21 / 18, tracking warm 19 / 18, tracking cold
-  49 / 44 (first / last minute); the untracked mixture held 101 and 102
-  components. Keep-out drops (an OI closing on a robot that cannot reverse
+  47 / 47 (first / last minute); the untracked mixture held 101 and 102
+  components. Single minutes in between do differ by more than their
+  sampling spread (exploring warm 13 in minute 2), so a smoke run with
+  ``JET_MJ_LONG_RUN_S=120``, which compares minute 1 with minute 2, fails
+  this test. Keep-out drops (an OI closing on a robot that cannot reverse
   makes the keep-out infeasible; the solve is repeated without it) are
   printed per 1000 tracking solves and minute, not judged: 3.7 in minute 1
   and 12.3 in minute 10 on seed 0, 3 to 20 events a minute with no steady
