@@ -361,8 +361,7 @@ def _run_long(monkeypatch: pytest.MonkeyPatch) -> dict:
 
     return {"bad": probe.bad, "result": result, "cap": cap, "primaries_max": probe.primaries.max(),
             "blocks_growth": blk_10 - blk_1, "design_blocks": design_blocks,
-            "rss_growth": rss_10 - rss_1, "design_rss": design_rss, "upper": upper,
-            "work": work, "per_kind": per_kind}
+            "rss_growth": rss_10 - rss_1, "design_rss": design_rss, "per_kind": per_kind}
 
 
 _ROLE_CODES = {"exploring": 1, "tracking": 2}  # the planner's role labels, first word

@@ -201,16 +201,16 @@ def test_jet_closed_loop_discovery(jet_sweep: dict) -> None:
 
 
 def test_summary_splits_hybrid_pursuits_from_constrained_pairs() -> None:
-    from jet_mj.experiments.montecarlo import _hybrid_split
+    from jet_mj.experiments.montecarlo import hybrid_split
     runs = [{"horizon_detect_rate": 0.6, "horizon_checks": 10,
              "horizon_detect_rate_hybrid": 0.25, "horizon_checks_hybrid": 4},
             {"horizon_detect_rate": 0.75, "horizon_checks": 4,
              "horizon_detect_rate_hybrid": None, "horizon_checks_hybrid": 0}]
-    split = _hybrid_split(runs, hits=9, checks=14)
+    split = hybrid_split(runs, hits=9, checks=14)
     assert split["horizon_checks_hybrid"] == 4
     assert split["horizon_detect_rate_hybrid"] == 0.25
     assert split["horizon_detect_rate_constrained"] == 8 / 10
     lo, hi = split["horizon_detect_rate_constrained_ci95"]
     assert lo < 0.8 < hi
     # Runs from before the split: no split at all rather than a partial one.
-    assert _hybrid_split([{"horizon_detect_rate": 0.5, "horizon_checks": 2}], 1, 2) == {}
+    assert hybrid_split([{"horizon_detect_rate": 0.5, "horizon_checks": 2}], 1, 2) == {}

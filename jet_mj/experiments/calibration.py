@@ -32,7 +32,13 @@ from pathlib import Path
 from typing import Any
 
 from jet_mj.atomic_io import write_json_atomic
-from jet_mj.experiments.montecarlo import RUNS_FILE, read_runs, run_montecarlo, wilson_interval
+from jet_mj.experiments.montecarlo import (
+    RUNS_FILE,
+    hybrid_split,
+    read_runs,
+    run_montecarlo,
+    wilson_interval,
+)
 from jet_mj.scenario import ScenarioError, load_scenario
 
 CALIBRATION_FILE = "calibration.json"
@@ -116,21 +122,19 @@ def _split_row(ok: list[dict[str, Any]], n_hits: int, n_checks: int) -> dict[str
 
     The constrained pairs are those the guarantee is planned for; a pair whose
     constraint was infeasible at the last NBV solve is pursued instead (hybrid).
-    Empty when a run predates the split.
+    The pooling is the sweep summary's (:func:`~jet_mj.experiments.montecarlo.hybrid_split`);
+    empty when a run predates the split.
     """
-    if any("horizon_checks_hybrid" not in m for m in ok):
+    split = hybrid_split(ok, n_hits, n_checks)
+    if not split:
         return {}
-    h_checks = sum(int(m["horizon_checks_hybrid"]) for m in ok)
-    h_hits = sum(round(m["horizon_detect_rate_hybrid"] * m["horizon_checks_hybrid"])
-                 for m in ok if m["horizon_checks_hybrid"])
-    c_hits, c_checks = n_hits - h_hits, n_checks - h_checks
+    h_checks = split["horizon_checks_hybrid"]
     return {
         "hybrid_checks": h_checks,
-        "hybrid_empirical": h_hits / h_checks if h_checks else None,
-        "constrained_checks": c_checks,
-        "constrained_empirical": c_hits / c_checks if c_checks else None,
-        "constrained_wilson_ci95": (list(wilson_interval(c_hits, c_checks)) if c_checks
-                                    else [None, None]),
+        "hybrid_empirical": split["horizon_detect_rate_hybrid"],
+        "constrained_checks": n_checks - h_checks,
+        "constrained_empirical": split["horizon_detect_rate_constrained"],
+        "constrained_wilson_ci95": split["horizon_detect_rate_constrained_ci95"],
     }
 
 

@@ -291,7 +291,7 @@ def _finite(v: float) -> float | None:
     return float(v) if v is not None and math.isfinite(v) else None
 
 
-def _hybrid_split(ok: list[dict[str, Any]], hits: int, checks: int) -> dict[str, Any]:
+def hybrid_split(ok: list[dict[str, Any]], hits: int, checks: int) -> dict[str, Any]:
     """The pooled horizon checks split into JET's hybrid pursuits and the rest.
 
     Empty when a run predates the split (``horizon_checks_hybrid`` missing).
@@ -326,7 +326,7 @@ def summarise(rows: Iterable[dict[str, Any]]) -> dict[str, Any]:
                    if m["horizon_checks"])
         checks = sum(m["horizon_checks"] for m in ok)
         tracked = sum(all(m["tracked_at_end"]) for m in ok)
-        hybrid = _hybrid_split(ok, hits, checks)
+        hybrid = hybrid_split(ok, hits, checks)
         disc = [m["all_discovered_time_s"] for m in ok]
         disc_found = [d for d in disc if d is not None]
         fails = sum(m["solver_failures"] for m in ok)
