@@ -45,7 +45,8 @@ instrumented run, whose figures are below):
 - Why per solve and not per planning step. The step-level p95 (printed) was
   64 iterations in the first minute and 85 in the last (seed 0), and 55
   against 86 over the steps with three tracks, but the minutes carry
-  different work, not a slower planner. Instrumented (every solve logged):
+  different work, not a slower planner. Instrumented (every solve logged, by a
+  helper's script outside the project):
   in the first minute more pairs are infeasible and their robots pursue,
   which solves no path (1.38 pursuing robots per three-track NBV step in
   minute 1, 0.28 in minute 10, so 3.6 against 4.7 path solves per step);

@@ -25,7 +25,8 @@ fail; it now counts distance beyond the keep-out.
 Measured (30 s, 15 horizons per seed): on seed 0, 8 crossings (0.53 per
 horizon) and a 90th-percentile distance of 0.59 m; on seeds 1 to 9, 0 to 4
 crossings (0.00 to 0.27 per horizon; 0 on six of them) and 90th
-percentiles of 0.38 to 0.48 m: the robot rides beside its OI at the
+percentiles of 0.38 to 0.48 m (seeds 5 to 9, and the variants below, measured
+with a script outside the project): the robot rides beside its OI at the
 keep-out distance and does not leave to explore. Seed 0, the only one the
 earlier version of this test ran, is the exception. The keep-out is not
 what holds it: with the keep-out off (``JetParams(keepout_margin_m=-1)``)
