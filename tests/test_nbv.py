@@ -18,6 +18,7 @@ from jet_mj.planning.nbv import (
     NBVSolver,
     check_feasibility,
     constraint_residuals,
+    required_separation,
 )
 from jet_mj.planning.reachability import (
     disc_shape,
@@ -321,7 +322,13 @@ def _check_solution(prob: NBVProblem, sol, detector: DetectionModel, params: NBV
     for a_ in ex:
         for b_ in ex:
             if a_ < b_:
-                assert np.linalg.norm(g[a_] - g[b_]) >= params.separation_m - TOL
+                # M, or where the discs cannot reach M, the distance of their centres.
+                da, db = prob.discs[a_], prob.discs[b_]
+                centres = float(np.linalg.norm(da.center_m - db.center_m))
+                need = (params.separation_m
+                        if centres + da.radius_m + db.radius_m >= params.separation_m
+                        else centres)
+                assert np.linalg.norm(g[a_] - g[b_]) >= need - TOL
     infeasible = set(sol.infeasible)
     targets = {t.id: t for t in prob.targets}
     owners = (-1,) * prob.n if prob.assignment is None else prob.assignment.track_of_robot
@@ -382,6 +389,36 @@ def test_camera_needs_any_heading_discs(camera_solver) -> None:
     prob = _random_problem(rng, 2, 0)  # position-only discs
     with pytest.raises(ValueError, match="any_heading"):
         camera_solver.solve(prob)
+
+
+def test_required_separation_is_m_where_reachable_else_the_centre_distance() -> None:
+    poses = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [5.0, 0.0, 0.0]])
+    short = reachable_discs(poses, 0.1, max_speed_m_s=V_MAX, max_turn_rate_rad_s=W_MAX)
+    need = required_separation(short, 2.0)
+    c01 = float(np.linalg.norm(short[0].center_m - short[1].center_m))
+    assert short[0].radius_m + short[1].radius_m + c01 < 2.0  # M is out of reach
+    assert need[0, 1] == need[1, 0] == pytest.approx(c01, abs=1e-12)
+    assert need[0, 2] == need[1, 2] == 2.0  # 5 m and 4 m apart already
+    long = reachable_discs(poses, T, max_speed_m_s=V_MAX, max_turn_rate_rad_s=W_MAX)
+    assert np.all(required_separation(long, 2.0)[~np.eye(3, dtype=bool)] == 2.0)
+
+
+def test_explorers_closer_than_m_with_a_short_horizon_still_solve(ring_solver) -> None:
+    """greedy-nbv's case: T = dt, explorers 1 m apart. The paper's ``>= M`` has no
+    solution there; the relaxed pair keeps its distance and the NLP converges."""
+    poses = np.array([[-2.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 0.0],
+                      [1.0, 0.0, 0.0], [2.0, 0.0, 0.0]])
+    discs = reachable_discs(poses, 0.1, max_speed_m_s=V_MAX, max_turn_rate_rad_s=W_MAX)
+    gm = GaussianMixture(np.ones(2), np.array([[0.0, 1.5], [0.0, -1.5]]),
+                         np.array([0.3 * np.eye(2), 0.3 * np.eye(2)]))
+    prob = NBVProblem(discs=discs, robot_covs=np.zeros((5, 2, 2)), bounds=BOUNDS, untracked=gm,
+                      previous_goals=poses[:, :2])
+    sol = ring_solver.solve(prob)
+    assert sol.success, sol.status
+    assert sol.status.startswith("Solve_Succeeded"), sol.status
+    _check_solution(prob, sol, RING, ring_solver.params)
+    # The objective still acts: at least one robot moves towards the mass.
+    assert np.max(np.abs(sol.goals[:, 1])) > 0.5 * discs[0].radius_m
 
 
 def test_exploring_robots_go_towards_belief_mass(ring_solver) -> None:

@@ -7,7 +7,8 @@ ProbDetect_Constr_Assigned, ExplorationSeparation):
     s.t.       x_i^K in E_i               reachable disc, jet_mj.planning.reachability
                x_i^K in arena shrunk by a margin, outside every obstacle grown by a margin
                P(O_ij^K = 1) >= 1 - alpha  for each assigned pair (Prop. 4.1 / Jensen bound)
-               ||x_i^K - x_k^K|| >= M      for unassigned i != k
+               ||x_i^K - x_k^K|| >= M      for unassigned i != k (M_ik < M where the
+                                           discs cannot reach M: required_separation)
 
 ``P(O_i^K = 1)`` is the exact closed form of eq. intProbDetect against the
 untracked GM predicted to ``t0 + T``: for components ``N(mu_j, S_j)`` (plus the
@@ -97,6 +98,7 @@ __all__ = [
     "PairFeasibility",
     "check_feasibility",
     "constraint_residuals",
+    "required_separation",
 ]
 
 _EXPLORE, _TRACK, _PURSUIT = "explore", "track", "pursuit"
@@ -543,6 +545,27 @@ def check_feasibility(problem: NBVProblem, detector: DetectionModel,
 # ---------------------------------------------------------------------------
 
 
+def required_separation(discs: Sequence[ReachableDisc], separation_m: float) -> np.ndarray:
+    """(n, n) separation each pair of exploring robots must keep at ``t0 + T``, metres.
+
+    ``M`` (eq. ExplorationSeparation) wherever the two reachable discs allow it,
+    ``||c_i - c_k|| + r_i + r_k >= M``. Where they do not, the paper's hard
+    constraint has no solution, and the pair must only not close in:
+    ``||c_i - c_k||``, the distance of the disc centres. Beyond the paper: with
+    ``T = dt`` (``greedy-nbv``, discs of 0.085 m) two explorers starting 1 m
+    apart made every NBV solve infeasible (measured: 236 of 236 IPOPT runs in
+    6 s hit the iteration limit or reported infeasibility, and the planner ran
+    on fallbacks). With JET's ``T = 2 s`` the discs are 1.3 m wide and ``M``
+    is reachable; only a re-solve late in a horizon can need the relaxation.
+    """
+    c = np.array([d.center_m for d in discs], dtype=float).reshape(-1, 2)
+    r = np.array([d.radius_m for d in discs], dtype=float)
+    dist = np.linalg.norm(c[:, None, :] - c[None, :, :], axis=-1)
+    reachable = dist + r[:, None] + r[None, :] >= separation_m
+    return np.where(reachable, separation_m, dist)
+
+
+
 def constraint_residuals(problem: NBVProblem, goals: np.ndarray, params: NBVParams,
                          feasibility: Sequence[PairFeasibility], roles: Sequence[str]
                          ) -> dict[str, float]:
@@ -571,10 +594,12 @@ def constraint_residuals(problem: NBVProblem, goals: np.ndarray, params: NBVPara
             res["obstacle_margin"] = max(res["obstacle_margin"], float(np.max(
                 params.obstacle_margin_m - np.hypot(gap[:, 0], gap[:, 1]))))
     ex = [i for i, r in enumerate(roles) if r == _EXPLORE]
+    need = required_separation(problem.discs, params.separation_m)
     for a_ in range(len(ex)):
         for b_ in range(a_ + 1, len(ex)):
-            dist = float(np.linalg.norm(g[ex[a_]] - g[ex[b_]]))
-            res["separation"] = max(res["separation"], params.separation_m - dist)
+            i, j = ex[a_], ex[b_]
+            dist = float(np.linalg.norm(g[i] - g[j]))
+            res["separation"] = max(res["separation"], float(need[i, j]) - dist)
     for f in feasibility:
         if f.feasible and roles[f.robot] == _TRACK:
             d = g[f.robot] - f.ellipse_centre
@@ -899,11 +924,15 @@ class NBVSolver:
             gap = np.maximum(np.abs(centres - obs[o, :2]) - half, 0.0)
             near = (np.hypot(gap[:, 0], gap[:, 1]) < radii) & ~fixed
             ubg[2 * n + o:2 * n + n * no:no] = np.where(near, act, np.inf)
+        # g = 1 - d^2 / M^2 <= 1 - (M_ik / M)^2: a pair that cannot reach M keeps M_ik.
+        need = required_separation(problem.discs, prm.separation_m)
         for k, (i, j) in enumerate(nlp.pairs):
             if (roles[i] == _EXPLORE and roles[j] == _EXPLORE and not (fixed[i] and fixed[j])
                     and np.linalg.norm(centres[i] - centres[j]) < radii[i] + radii[j]
                     + prm.separation_m):
-                ubg[2 * n + n * no + k] = act
+                relax = 0.0 if need[i, j] >= prm.separation_m else (
+                    1.0 - (need[i, j] / prm.separation_m) ** 2)
+                ubg[2 * n + n * no + k] = relax + act
         lbg = np.full(nlp.ng, -np.inf)
 
         def explore_values(i: int, pts: np.ndarray, th: np.ndarray) -> np.ndarray:
