@@ -70,18 +70,16 @@ class Case:
     overrides: tuple[str, ...] = ()
 
 
-# 12 runs x 20 s for the three fast planners. greedy-nbv re-solves the NBV
-# every 0.1 s and runs at 0.06-0.13x real time (2 shared cores), so 12 x 20 s
-# would take 30-60 CPU minutes: it gets 2 runs, and its comparisons have
-# little power (stated in the README). In 2 x 20 s from the usual start it
-# found no OI at all (every statistic constant), so its OIs start tracked:
-# its runs then test its tracking (losses, detection, RMSE), not discovery.
+# 12 runs x 20 s for every planner. (greedy-nbv had 2 runs from a start with
+# its OIs already tracked until the fifth session: every one of its NBV solves
+# was infeasible, and at 0.06-0.13x real time 12 runs would have cost 30-60 CPU
+# minutes. With the separation relaxation, jet_mj.planning.nbv.required_separation,
+# it runs at about real time.)
 CASES: tuple[Case, ...] = (
     Case(planner="jet", runs=12, duration_s=20.0),
     Case(planner="lawnmower", runs=12, duration_s=20.0),
     Case(planner="explore-then-track", runs=12, duration_s=20.0),
-    Case(planner="greedy-nbv", runs=2, duration_s=20.0,
-         overrides=("targets.initially_tracked=true",)),
+    Case(planner="greedy-nbv", runs=12, duration_s=20.0),
 )
 
 # statistic -> (kind, description). kind "mean": per-run values; "ratio":
