@@ -88,3 +88,14 @@ def test_horizon_checks_split_by_the_role_at_t_minus_dt() -> None:
     assert (m["horizon_checks"], m["horizon_detect_rate"]) == (6, 3 / 6)
     assert (m["horizon_checks_hybrid"], m["horizon_detect_rate_hybrid"]) == (2, 1 / 2)
     assert m["horizon_detect_rate_constrained"] == 2 / 4
+
+
+def test_greedy_nbv_solves_its_nbv_every_step_without_failures() -> None:
+    """greedy-nbv (T = dt) from paper-multi's start, robots 1 m apart.
+
+    Before the separation relaxation (jet_mj.planning.nbv.required_separation)
+    every one of its NBV solves was infeasible: 30 of 30 steps here fell back.
+    """
+    result = run_episode(_short("paper-multi", 0, duration=3.0, planner="greedy-nbv"))
+    assert result.metrics["solver_failures"] == 0
+    assert result.metrics["solver_solves"] >= 30 * (1 + 5)  # an NBV and 5 paths a step
