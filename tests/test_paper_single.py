@@ -33,9 +33,35 @@ what holds it: with the keep-out off (``JetParams(keepout_margin_m=-1)``)
 seeds 0 to 4 cross 0 times and stay closer still (90th percentiles 0.20 to
 0.25 m). A horizon of 4 s or a detector std of 0.3 m makes the constraint
 infeasible at almost every solve, and the robot pursues (0 to 2
-crossings). Why the path OCP finds nothing worth leaving for was not
-established. Study 1 (control authority, ``tests/test_studies.py``) is the
+crossings). Study 1 (control authority, ``tests/test_studies.py``) is the
 same scenario at three speeds.
+
+What holds the robot (fifth session, seed 1, scripts outside the project,
+``/work/diag/loop.py`` and ``pstat.py`` of that session): at every horizon
+start from 4 to 26 s the robot is 0.16-0.33 m behind its OI and 0.29-0.37 m
+to one side; the NBV puts its goal 0.45-0.50 m *ahead* of the OI's predicted
+position (the untracked mass lies ahead), mostly just across its path, 1.14-1.39
+m from the robot against a path budget of 1.8 m (0.9 x 1 m/s x 2 s). To get
+there the robot must overtake its OI around the 0.4 m keep-out disc, inside
+the collision guard's slow-down zone (it starts at a 0.25 m gap, 0.6 m
+centre to centre). It never does: at ``t0 + T - dt`` it is 0.58-1.04 m short
+of the goal and 0.36-0.47 m from its OI, and 201-215 of the 280 path solves
+of seeds 1 to 4 end "retargeted" (goal out of reach), against 76 on seed 0,
+the seed that crosses. The plans do cross the OI's path once per horizon;
+the robot cannot fly them, so the excursion budget goes into a chase it
+loses. With the collision guard off (``robots.collision_guard=false``) the
+crossings on seeds 0 to 4 rise from 9 to 28 in 75 horizons (0.37 per
+horizon) and the time beyond 0.7 m stays at 2-11 %. The NBV's reachable
+disc ignores the detour around the OI's body; the paper's point robots
+pass through their OI at no cost.
+
+The paper's wording itself differs from this test's: Sec. V-A says of Fig.
+SingleRobot that the robot "stays to the left of the true object
+trajectory" (on the prior peak's side), and the "crosses ... approximately
+at each time horizon T" sentence is Sec. V-B's, about the robots of study 2.
+On seeds 1, 3 and 4 the robot stays on the peak's side 100 % of the time
+(seed 2: 91 % on the other side; seed 0: 44 / 51 %). The test keeps the
+issue's criterion.
 """
 
 from __future__ import annotations
