@@ -18,6 +18,7 @@ from jet_mj.planning.nbv import (
     NBVSolver,
     check_feasibility,
     constraint_residuals,
+    goal_boxes,
     required_separation,
 )
 from jet_mj.planning.reachability import (
@@ -309,8 +310,16 @@ def _check_solution(prob: NBVProblem, sol, detector: DetectionModel, params: NBV
     assert g.shape == (prob.n, 2) and np.all(np.isfinite(g))
     xmin, xmax, ymin, ymax = prob.bounds
     m = params.arena_margin_m
-    assert np.all(g[:, 0] >= xmin + m - TOL) and np.all(g[:, 0] <= xmax - m + TOL)
-    assert np.all(g[:, 1] >= ymin + m - TOL) and np.all(g[:, 1] <= ymax - m + TOL)
+    for i, d in enumerate(prob.discs):
+        if sol.roles[i] == "pursuit":
+            continue  # fixed by the pursuit rule
+        # Inside the shrunk arena, or where the disc misses it, no further out than its centre.
+        lo = np.array([xmin + m, ymin + m])
+        hi = np.array([xmax - m, ymax - m])
+        c = np.asarray(d.center_m)
+        if np.linalg.norm(np.clip(c, lo, hi) - c) > d.radius_m:
+            lo, hi = np.minimum(lo, c), np.maximum(hi, c)
+        assert np.all(g[i] >= lo - TOL) and np.all(g[i] <= hi + TOL), (i, g[i], lo, hi)
     for i, d in enumerate(prob.discs):
         # Reachability by the manoeuvre's time, not by the disc.
         budget = d.horizon_s - (math.pi / W_MAX if d.any_heading else 0.0)
@@ -419,6 +428,31 @@ def test_explorers_closer_than_m_with_a_short_horizon_still_solve(ring_solver) -
     _check_solution(prob, sol, RING, ring_solver.params)
     # The objective still acts: at least one robot moves towards the mass.
     assert np.max(np.abs(sol.goals[:, 1])) > 0.5 * discs[0].radius_m
+
+
+def test_goal_box_grows_only_for_a_disc_that_misses_the_arena() -> None:
+    box = (-5.7, 5.7, -5.7, 5.7)
+    poses = np.array([[0.0, -5.83, 0.0], [0.0, -5.83, 0.0], [5.6, 0.0, 0.0]])
+    short = reachable_discs(poses[:1], 0.1, max_speed_m_s=V_MAX, max_turn_rate_rad_s=W_MAX)
+    long = reachable_discs(poses[1:], T, max_speed_m_s=V_MAX, max_turn_rate_rad_s=W_MAX)
+    b = goal_boxes((*short, *long), box)
+    assert short[0].radius_m < 0.13  # 0.13 m outside the box: out of reach in 0.1 s
+    np.testing.assert_array_equal(b[0], [-5.7, 5.7, short[0].center_m[1], 5.7])
+    np.testing.assert_array_equal(b[1:], np.tile(box, (2, 1)))  # reachable: unchanged
+
+
+def test_a_robot_nearer_the_wall_than_the_margin_with_a_short_horizon_still_solves(
+        ring_solver) -> None:
+    """greedy-nbv's second case: a robot 0.17 m from the wall (inside the NBV's 0.3 m
+    margin) cannot reach the shrunk arena within dt; its goal may stay where it is."""
+    poses = np.array([[0.0, -5.83, 0.0], [3.0, 0.0, 0.0]])
+    discs = reachable_discs(poses, 0.1, max_speed_m_s=V_MAX, max_turn_rate_rad_s=W_MAX)
+    gm = GaussianMixture(np.ones(1), np.array([[0.0, 0.0]]), np.array([0.5 * np.eye(2)]))
+    prob = NBVProblem(discs=discs, robot_covs=np.zeros((2, 2, 2)), bounds=BOUNDS, untracked=gm)
+    sol = ring_solver.solve(prob)
+    assert sol.status.startswith("Solve_Succeeded"), sol.status
+    _check_solution(prob, sol, RING, ring_solver.params)
+    assert sol.goals[0, 1] > poses[0, 1]  # it moves in, towards the mass
 
 
 def test_exploring_robots_go_towards_belief_mass(ring_solver) -> None:

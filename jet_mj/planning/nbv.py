@@ -5,7 +5,8 @@ ProbDetect_Constr_Assigned, ExplorationSeparation):
 
     max_{x^K}  sum_i P(O_i^K = 1)        (every robot, assigned ones explore with their slack)
     s.t.       x_i^K in E_i               reachable disc, jet_mj.planning.reachability
-               x_i^K in arena shrunk by a margin, outside every obstacle grown by a margin
+               x_i^K in arena shrunk by a margin (goal_boxes), outside every obstacle grown
+                                           by a margin
                P(O_ij^K = 1) >= 1 - alpha  for each assigned pair (Prop. 4.1 / Jensen bound)
                ||x_i^K - x_k^K|| >= M      for unassigned i != k (M_ik < M where the
                                            discs cannot reach M: required_separation)
@@ -98,6 +99,7 @@ __all__ = [
     "PairFeasibility",
     "check_feasibility",
     "constraint_residuals",
+    "goal_boxes",
     "required_separation",
 ]
 
@@ -566,6 +568,28 @@ def required_separation(discs: Sequence[ReachableDisc], separation_m: float) -> 
 
 
 
+def goal_boxes(discs: Sequence[ReachableDisc], box: Sequence[float]) -> np.ndarray:
+    """(n, 4) ``(xmin, xmax, ymin, ymax)`` each robot's goal must lie in, metres.
+
+    The arena shrunk by its margin (``box``), except for a robot whose reachable
+    disc misses that box altogether (a robot nearer the wall than the margin,
+    with a short horizon): its box grows to take in its disc centre, so it need
+    not move further out but is not asked the impossible. Beyond the paper, for
+    the same reason as :func:`required_separation`: with ``T = dt`` a robot
+    0.17 m from the wall made every NBV solve infeasible (measured on
+    ``greedy-nbv``, 426 of 600 steps of one 60 s run).
+    """
+    lo = np.array([box[0], box[2]], dtype=float)
+    hi = np.array([box[1], box[3]], dtype=float)
+    out = np.tile([box[0], box[1], box[2], box[3]], (len(discs), 1)).astype(float)
+    for i, d in enumerate(discs):
+        c = np.asarray(d.center_m, dtype=float)
+        if float(np.linalg.norm(np.clip(c, lo, hi) - c)) > d.radius_m:
+            out[i] = (min(box[0], c[0]), max(box[1], c[0]), min(box[2], c[1]),
+                      max(box[3], c[1]))
+    return out
+
+
 def constraint_residuals(problem: NBVProblem, goals: np.ndarray, params: NBVParams,
                          feasibility: Sequence[PairFeasibility], roles: Sequence[str]
                          ) -> dict[str, float]:
@@ -582,8 +606,12 @@ def constraint_residuals(problem: NBVProblem, goals: np.ndarray, params: NBVPara
            "separation": 0.0, "chance": 0.0}
     for i, d in enumerate(problem.discs):
         res["reach"] = max(res["reach"], float(d.signed_distance(g[i])))
-    res["arena"] = float(max(0.0, np.max(box[0] - g[:, 0]), np.max(g[:, 0] - box[1]),
-                             np.max(box[2] - g[:, 1]), np.max(g[:, 1] - box[3])))
+    # Pursuit goals are fixed by the pursuit rule, not chosen: no arena row.
+    chosen = np.array([r != _PURSUIT for r in roles], dtype=bool)
+    if chosen.any():
+        b, gc = goal_boxes(problem.discs, box)[chosen], g[chosen]
+        res["arena"] = float(max(0.0, np.max(b[:, 0] - gc[:, 0]), np.max(gc[:, 0] - b[:, 1]),
+                                 np.max(b[:, 2] - gc[:, 1]), np.max(gc[:, 1] - b[:, 3])))
     if problem.obstacles:
         obs = _superellipse(problem.obstacles, params.obstacle_margin_m, params.obstacle_power)
         res["obstacle"] = float(max(0.0, np.max(1.0 - _superellipse_norm(g, obs,
@@ -902,8 +930,9 @@ class NBVSolver:
         pglob = np.array([1.0 / max(prm.separation_m, 1e-9) ** 2, 1.0 / terms.scale])
         pvec = np.concatenate([terms.params.ravel(), pdisc.ravel(), pch.ravel(),
                                obs.ravel(), pglob])
-        lbx = np.tile([box[0], box[2]], n).astype(float)
-        ubx = np.tile([box[1], box[3]], n).astype(float)
+        boxes = goal_boxes(problem.discs, box)
+        lbx = boxes[:, [0, 2]].ravel()
+        ubx = boxes[:, [1, 3]].ravel()
         for i in np.flatnonzero(fixed):
             lbx[2 * i:2 * i + 2] = ubx[2 * i:2 * i + 2] = fix_at[i]
         if not self.invariant:
@@ -978,7 +1007,7 @@ class NBVSolver:
                     continue
                 status_run = str(stats.get("return_status", "unknown"))
                 x = np.asarray(sol["x"]).ravel()
-                goals = np.clip(x[:2 * n].reshape(n, 2), [box[0], box[2]], [box[1], box[3]])
+                goals = np.clip(x[:2 * n].reshape(n, 2), boxes[:, [0, 2]], boxes[:, [1, 3]])
                 goals[fixed] = fix_at[fixed]
                 th = heading.copy() if self.invariant else x[2 * n:]
                 if not np.all(np.isfinite(goals)) or feasible(goals) > prm.feas_tol:
