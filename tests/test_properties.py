@@ -47,7 +47,7 @@ def _r(x: float, digits: int = 2) -> float:
     return round(x, digits)
 
 
-PLANNERS_DRAWN = ["jet", "jet", "lawnmower", "explore-then-track"]
+PLANNERS_DRAWN = ["jet", "jet", "lawnmower", "explore-then-track", "greedy-nbv"]
 
 
 @st.composite
@@ -83,7 +83,6 @@ def valid_overrides(draw: st.DrawFn) -> list[str]:
         f"sensor.noise_range_m={_r(draw(st.floats(0.0, 0.2)), 3)}",
         f"sensor.noise_bearing_rad={_r(draw(st.floats(0.0, 0.1)), 3)}",
         f"sensor.clutter_rate={_r(draw(st.floats(0.0, 0.5)))}",
-        # greedy-nbv re-solves the NBV every step (0.13x real time): left out for cost.
         f'planner.name="{planner}"',
         f"planner.dt_s={dt}",
         f"planner.horizon_s={_r(horizon_steps * dt, 1)}",
