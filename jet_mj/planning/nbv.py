@@ -557,15 +557,14 @@ def required_separation(discs: Sequence[ReachableDisc], separation_m: float) -> 
     ``T = dt`` (``greedy-nbv``, discs of 0.085 m) two explorers starting 1 m
     apart made every NBV solve infeasible (measured: 236 of 236 IPOPT runs in
     6 s hit the iteration limit or reported infeasibility, and the planner ran
-    on fallbacks). With JET's ``T = 2 s`` the discs are 1.3 m wide and ``M``
-    is reachable; only a re-solve late in a horizon can need the relaxation.
+    on fallbacks). With JET's ``T = 2 s`` the discs' radii are up to 1.7 m and
+    ``M`` is reachable; only a re-solve late in a horizon can need the relaxation.
     """
     c = np.array([d.center_m for d in discs], dtype=float).reshape(-1, 2)
     r = np.array([d.radius_m for d in discs], dtype=float)
     dist = np.linalg.norm(c[:, None, :] - c[None, :, :], axis=-1)
     reachable = dist + r[:, None] + r[None, :] >= separation_m
     return np.where(reachable, separation_m, dist)
-
 
 
 def goal_boxes(discs: Sequence[ReachableDisc], box: Sequence[float]) -> np.ndarray:
