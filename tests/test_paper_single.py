@@ -36,8 +36,9 @@ infeasible at almost every solve, and the robot pursues (0 to 2
 crossings). Study 1 (control authority, ``tests/test_studies.py``) is the
 same scenario at three speeds.
 
-What holds the robot (fifth session, seed 1, scripts outside the project,
-``/work/diag/loop.py`` and ``pstat.py`` of that session): at every horizon
+What holds the robot (fifth session, seed 1, measured with diagnostic
+scripts outside the project that wrap ``JetPlanner.plan`` and
+``PathOptimizer.solve``): at every horizon
 start from 4 to 26 s the robot is 0.16-0.33 m behind its OI and 0.29-0.37 m
 to one side; the NBV puts its goal 0.45-0.50 m *ahead* of the OI's predicted
 position (the untracked mass lies ahead), mostly just across its path, 1.14-1.39
