@@ -48,9 +48,10 @@ the collision guard's slow-down zone (it starts at a 0.25 m gap, 0.6 m
 centre to centre). It never does: at ``t0 + T - dt`` it is 0.58-1.04 m short
 of the goal and 0.36-0.47 m from its OI, and 201-215 of the 280 path solves
 of seeds 1 to 4 end "retargeted" (goal out of reach), against 76 on seed 0,
-the seed that crosses. The plans do cross the OI's path once per horizon;
-the robot cannot fly them, so the excursion budget goes into a chase it
-loses. With the collision guard off (``robots.collision_guard=false``) the
+the seed that crosses. 9 of the 12 horizon-start goals lie across the
+OI's path from the robot, so most plans do cross it; the robot cannot fly
+them, and the excursion budget goes into a chase it loses. With the
+collision guard off (``robots.collision_guard=false``) the
 crossings on seeds 0 to 4 rise from 9 to 28 in 75 horizons (0.37 per
 horizon) and the time beyond 0.7 m stays at 2-11 %. The NBV's reachable
 disc ignores the detour around the OI's body; the paper's point robots
