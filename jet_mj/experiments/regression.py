@@ -71,8 +71,8 @@ class Case:
 
 
 # 12 runs x 20 s for every planner. (greedy-nbv had 2 runs from a start with
-# its OIs already tracked until the fifth session: every one of its NBV solves
-# was infeasible, and at 0.06-0.13x real time 12 runs would have cost 30-60 CPU
+# its OIs already tracked until the fifth session: its NBV solves
+# were infeasible, and at 0.06-0.13x real time 12 runs would have cost 30-60 CPU
 # minutes. With the NBV's relaxations where the paper's constraints have no
 # solution, jet_mj.planning.nbv.required_separation and goal_boxes, it runs at
 # about real time.)
