@@ -115,7 +115,8 @@ def planning_info(belief: TeamBelief, t_s: float, new_track: bool,
         tracks=_track_infos(belief), untracked=belief.untracked.mixture,
         untracked_scale=belief.untracked.mixture_scale,
         expected_untracked=belief.expected_untracked, new_track=new_track,
-        detector=belief.detector, scenario=belief.scenario)
+        detector=belief.detector, scenario=belief.scenario,
+        wheel_speeds_rad_s=belief.wheel_speeds_rad_s.copy())
 
 
 def _apply_target_faults(world: World, driver: TargetDriver, schedule: FaultSchedule,

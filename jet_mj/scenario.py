@@ -296,6 +296,13 @@ class PlannerConfig:
         notes of :mod:`jet_mj.planning.nbv`, "Look-ahead"). 0 is the paper's purely
         terminal objective, under which an explorer with no mass in reach has a
         flat objective and idles.
+    path_accel_limit_m_s2 : JET's path OCP bounds each wheel's acceleration to this, at
+        the rim, m/s^2, and starts from the odometry's wheel rates (module notes of
+        :mod:`jet_mj.planning.path`, "Acceleration limit"). 0, the default, is the
+        paper's kinematic unicycle; the robot model's motors give about 2.8 m/s^2.
+    path_lateral_accel_limit_m_s2 : and keeps its centripetal acceleration ``|v omega|``
+        below this, m/s^2 (an inner wheel lifts from about 6 m/s^2). 0, the default,
+        leaves turns to the wheel-rate bounds, which cap it at 1.7 m/s^2 at 1 m/s.
     """
 
     name: str = "jet"
@@ -305,6 +312,8 @@ class PlannerConfig:
     separation_m: float = 2.0
     chance_margin: float = 0.0
     nbv_lookahead_m: float = 0.0
+    path_accel_limit_m_s2: float = 0.0
+    path_lateral_accel_limit_m_s2: float = 0.0
 
     def __post_init__(self) -> None:
         if self.name not in PLANNERS:
@@ -325,6 +334,9 @@ class PlannerConfig:
                 and 0.0 <= self.chance_margin < 1.0):
             _fail("planner.chance_margin", self.chance_margin, "must lie in [0, 1)")
         _non_negative("planner.nbv_lookahead_m", self.nbv_lookahead_m)
+        _non_negative("planner.path_accel_limit_m_s2", self.path_accel_limit_m_s2)
+        _non_negative("planner.path_lateral_accel_limit_m_s2",
+                      self.path_lateral_accel_limit_m_s2)
 
     @property
     def horizon_steps(self) -> int:

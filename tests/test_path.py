@@ -394,3 +394,63 @@ def test_bad_inputs_raise_value_errors(ring: PathOptimizer) -> None:
         PathParams(n_knots=1)
     with pytest.raises(ValueError, match="solver"):
         PathParams(solver="snopt")  # type: ignore[arg-type]
+
+
+ACCEL_RAD_S2 = 2.8 / LIMITS.wheel_radius_m  # the robot model's torque-limited 2.8 m/s^2
+
+
+def _wheel_steps(sol, start_rates: np.ndarray, horizon_s: float) -> np.ndarray:
+    """|w_k - w_{k-1}| / h per stage and wheel, with w_{-1} the start rates, rad/s^2."""
+    w = _wheels(sol.knot_controls[:, 0], sol.knot_controls[:, 1])
+    h = horizon_s / sol.knot_controls.shape[0]
+    return np.abs(np.diff(np.vstack([start_rates, w]), axis=0)) / h
+
+
+def test_acceleration_limit_bounds_every_stage_from_the_measured_rates() -> None:
+    """From rest towards a goal 1.8 m away in 2 s: the kinematic plan jumps to speed."""
+    goal, horizon = np.array([1.8, 0.0]), 2.0
+    rest = np.zeros(2)
+    free = _solve(PathOptimizer(PathParams(), LIMITS, RING), goal_xy=goal,
+                  time_to_go_s=horizon)
+    limited_opt = PathOptimizer(PathParams(wheel_accel_max_rad_s2=ACCEL_RAD_S2), LIMITS, RING)
+    limited = _solve(limited_opt, goal_xy=goal, time_to_go_s=horizon,
+                     start_wheel_rates_rad_s=rest)
+    # The check can fail: the unlimited plan breaks the bound on its first stage.
+    assert _wheel_steps(free, rest, horizon)[0].max() > 2 * ACCEL_RAD_S2
+    assert limited.status in ("solved", "relaxed"), limited.solver_status
+    assert _wheel_steps(limited, rest, horizon).max() <= ACCEL_RAD_S2 * (1 + 1e-6)
+    # Still a unicycle path that meets its goal and wheel bounds.
+    assert np.hypot(*(limited.knot_states[-1, :2] - goal)) <= 0.05
+    w = _wheels(limited.knot_controls[:, 0], limited.knot_controls[:, 1])
+    assert np.all(np.abs(w) <= LIMITS.max_wheel_speed_rad_s + 1e-6)
+
+
+def test_acceleration_limit_continues_from_a_moving_start() -> None:
+    """Driving at 0.8 m/s, the first stage may not stop the robot; warm calls hold too."""
+    opt = PathOptimizer(PathParams(wheel_accel_max_rad_s2=ACCEL_RAD_S2), LIMITS, RING)
+    cruise = np.full(2, 0.8 / LIMITS.wheel_radius_m)
+    goal = np.array([1.2, 0.4])
+    for k, ttg in enumerate((2.0, 1.9, 1.8)):
+        sol = _solve(opt, t0_s=0.1 * k, goal_xy=goal, time_to_go_s=ttg,
+                     start_wheel_rates_rad_s=cruise)
+        assert sol.status in ("solved", "relaxed", "retargeted"), sol.solver_status
+        assert sol.warm_started == (k > 0)
+        assert _wheel_steps(sol, cruise, ttg).max() <= ACCEL_RAD_S2 * (1 + 1e-6)
+        cruise = _wheels(*sol.knot_controls[0])  # the robot flew the first stage
+
+
+def test_acceleration_limit_off_leaves_the_problem_unchanged() -> None:
+    """Without a limit the NLP has no extra rows, and unknown rates leave stage 0 free."""
+    plain = PathOptimizer(PathParams(), LIMITS, RING)
+    limited = PathOptimizer(PathParams(wheel_accel_max_rad_s2=ACCEL_RAD_S2), LIMITS, RING)
+    n = PathParams().n_knots
+    assert limited._ng - plain._ng == 2 * n
+    ignored = _solve(plain, start_wheel_rates_rad_s=np.zeros(2))
+    again = _solve(PathOptimizer(PathParams(), LIMITS, RING))
+    assert np.array_equal(ignored.knot_controls, again.knot_controls)
+    free_start = _solve(limited, goal_xy=np.array([1.8, 0.0]), time_to_go_s=2.0)
+    assert free_start.status in ("solved", "relaxed")
+    with pytest.raises(ValueError, match="wheel_accel_max_rad_s2"):
+        PathParams(wheel_accel_max_rad_s2=0.0)
+    with pytest.raises(ValueError, match="start_wheel_rates_rad_s"):
+        _solve(limited, start_wheel_rates_rad_s=np.array([np.nan, 0.0]))

@@ -152,6 +152,8 @@ class TeamBelief:
         if initial_poses is not None:
             starts = np.asarray(initial_poses, dtype=float).reshape(starts.shape)
         self.localizers = [RobotLocalizer(self.localization_params, pose) for pose in starts]
+        # The robots start at rest; odometry keeps the latest measured rates.
+        self.wheel_speeds_rad_s = np.zeros((len(self.localizers), 2))
         self._fixes = FixSchedule(est.fix_rate_hz)
         self.tracks = TrackManager(TrackManagerParams(
             filter=TrackFilterParams(accel_noise_q=scenario.targets.accel_noise_q),
@@ -188,6 +190,7 @@ class TeamBelief:
 
     def predict_odometry(self, wheel_speeds_rad_s: np.ndarray, dt_s: float) -> None:
         """Advance every localiser by ``dt_s`` on measured wheel speeds (n, 2), rad/s."""
+        self.wheel_speeds_rad_s = np.array(wheel_speeds_rad_s, dtype=float).reshape(-1, 2)
         for loc, (w_l, w_r) in zip(self.localizers, np.asarray(wheel_speeds_rad_s),
                                    strict=True):
             loc.predict(float(w_l), float(w_r), dt_s)

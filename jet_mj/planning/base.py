@@ -59,6 +59,8 @@ class PlanningInfo:
     forced_solver_failures : ``"path"`` and/or ``"nbv"``: solves of these kinds
         must skip the solver and take their failure fallback (a
         ``solver_failure`` fault).
+    wheel_speeds_rad_s : (n, 2) the latest odometry wheel rates (left, right), rad/s;
+        ``None`` when unknown. Acceleration-limited paths start from them.
     """
 
     t_s: float
@@ -73,6 +75,7 @@ class PlanningInfo:
     scenario: Scenario | None = None
     robot_active: tuple[bool, ...] = ()
     forced_solver_failures: frozenset[str] = frozenset()
+    wheel_speeds_rad_s: np.ndarray | None = None
 
     def active_mask(self) -> np.ndarray:
         """(n,) bool: ``robot_active``, all True when it is empty."""

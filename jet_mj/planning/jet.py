@@ -27,7 +27,7 @@ paper discusses (NBV and assignment every step, no look-ahead).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -116,7 +116,14 @@ class JetPlanner:
         # component wider than the arena) still get their NLP when they occur.
         self.nbv.prebuild(n, len(scenario.obstacles),
                           4 * scenario.estimation.untracked_max_components)
-        self.paths = [PathOptimizer(self.params.path, self.limits, self.detector)
+        path_params = self.params.path
+        if pc.path_accel_limit_m_s2 > 0:
+            path_params = replace(path_params, wheel_accel_max_rad_s2=(
+                pc.path_accel_limit_m_s2 / self.limits.wheel_radius_m))
+        if pc.path_lateral_accel_limit_m_s2 > 0:
+            path_params = replace(path_params,
+                                  lateral_accel_max_m_s2=pc.path_lateral_accel_limit_m_s2)
+        self.paths = [PathOptimizer(path_params, self.limits, self.detector)
                       for _ in range(n)]
         self._pursue = PursuitParams(stop_distance_m=self.params.pursuit_standoff_m)
         self._t0: float | None = None
@@ -203,6 +210,7 @@ class JetPlanner:
         path_failures = 0
         poses = np.asarray(info.robot_poses, dtype=float)
         covs_xy = np.asarray(info.robot_covs)[:, :2, :2]  # converted once per step, not per robot
+        wheels = info.wheel_speeds_rad_s
         for i, pose in enumerate(poses):
             if not active[i]:
                 refs.append(stay_reference(pose, t))
@@ -228,7 +236,8 @@ class JetPlanner:
                 goal_xy=goal, time_to_go_s=time_left, mixture=info.untracked,
                 mixture_scale=info.untracked_scale, dt_out_s=self.dt_s,
                 arena_bounds_m=self.scenario.arena.bounds,
-                force_failure="path" in info.forced_solver_failures, keepout=keepout)
+                force_failure="path" in info.forced_solver_failures, keepout=keepout,
+                start_wheel_rates_rad_s=None if wheels is None else wheels[i])
             path_failures += int(path.status.startswith("fallback"))
             refs.append(path.reference)
             roles.append(f"tracking {tid}" if tid >= 0 else "exploring")

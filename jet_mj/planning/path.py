@@ -98,6 +98,34 @@ stage by stage, so the warm start's multiplier shift is unchanged. A goal
 inside a disc is then out of reach, and the terminal L1 penalty gives the
 closest point outside it ("retargeted").
 
+Acceleration limit
+------------------
+The unicycle above changes speed instantly. The MuJoCo robot cannot: its
+motors are torque-limited (about 2.8 m/s^2, models/diff_drive/README.md), so
+a plan that jumps from rest to a top speed of 2.5 m/s is followed with a lag
+of tens of centimetres (study 1 at 2.3 m/s of excess authority: a mean
+reference gap of 0.6 m, and the robot lost its OI). With
+``wheel_accel_max_rad_s2 = a`` set, each stage adds two linear rows
+
+    -a <= (w_k - w_{k-1}) / h <= a    (both wheels),    w_{-1} = the measured rates,
+
+stage by stage like the keep-out rows, so the warm start's multiplier shift
+is unchanged. Without measured rates (``on = 0``) the first stage is free.
+Turns are the second limit. The wheel-rate bounds ``|v| + |omega| L / 2 <=
+v_max`` allow a centripetal acceleration ``|v omega|`` of up to ``v_max^2 /
+(2 L)`` (at ``v = v_max / 2``): 1.7 m/s^2 at 1 m/s, but 10.4 m/s^2 at
+2.5 m/s. In MuJoCo the inner wheel lifts on steady circles from about 6 m/s^2
+at 2.5 m/s (8 m/s^2 at 1 to 2 m/s), and odometry then integrates a wheel
+that is not on the floor (study 1 at 2.3 m/s: a 0.5 m localisation error
+within a second, then the OI lost). With
+``lateral_accel_max_m_s2 = a_lat`` each stage also keeps
+
+    -a_lat <= v_k omega_k <= a_lat.
+
+Off by default: at ``paper-multi``'s 1 m/s the plans are flown with a
+reference gap of about 2 cm without it, and the published sweeps use the
+kinematic problem.
+
 Multi-start
 -----------
 ``J_LL`` is not concave, and where the belief is nearly flat along the straight
@@ -224,6 +252,13 @@ class PathParams:
         line to the goal (closer, the straight guess already covers it), m.
     keepout_bodies : number of moving keep-out discs (``solve(keepout=...)``) the knots
         respect, nearest first; 0 removes the constraints.
+    wheel_accel_max_rad_s2 : if set, every wheel's rate changes by at most this much per
+        second between stages, and the first stage starts from the measured rates
+        (``solve(start_wheel_rates_rad_s=...)``), rad/s^2 (module notes, "Acceleration
+        limit"). ``None`` (the default) is the paper's kinematic unicycle.
+    lateral_accel_max_m_s2 : if set, every stage keeps ``|v omega|``, the centripetal
+        acceleration, at most this, m/s^2 (module notes, "Acceleration limit"); ``None``
+        (the default) leaves turns limited by the wheel rates only.
     """
 
     n_knots: int = 20
@@ -245,8 +280,16 @@ class PathParams:
     multistart: bool = True
     via_min_offset_m: float = 0.3
     keepout_bodies: int = 2
+    wheel_accel_max_rad_s2: float | None = None
+    lateral_accel_max_m_s2: float | None = None
 
     def __post_init__(self) -> None:
+        for name in ("wheel_accel_max_rad_s2", "lateral_accel_max_m_s2"):
+            a = getattr(self, name)
+            if a is not None and not (isinstance(a, int | float) and not isinstance(a, bool)
+                                      and math.isfinite(a) and a > 0):
+                raise ValueError(f"PathParams.{name} = {a!r}: must be None or a positive "
+                                 "number")
         for name in ("n_knots", "max_components", "max_iter"):
             value = getattr(self, name)
             if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
@@ -463,7 +506,10 @@ class PathOptimizer:
         # columns), a (6, n_s K) block of GM columns, then per keep-out body (ax, ay, vx,
         # vy, r^2) in the world frame.
         n_keep = p.keepout_bodies
-        self._par_keep = 6 + 6 * n_s * k_max
+        accel = p.wheel_accel_max_rad_s2
+        # Acceleration limit: (on, w_L, w_R) of the start, between the GM and keep-out blocks.
+        self._par_acc = 6 + 6 * n_s * k_max
+        self._par_keep = self._par_acc + (3 if accel is not None else 0)
         n_par = self._par_keep + 5 * n_keep
         w_sx, p_sx = ca.SX.sym("w", nw), ca.SX.sym("p", n_par)
         h_sx = p_sx[0]
@@ -492,6 +538,19 @@ class PathOptimizer:
                 g.append(ca.dot(d, d) - b[4])
                 lbg.append(0.0)
                 ubg.append(ca.inf)
+            if accel is not None:  # |w_k - w_{k-1}| / h <= a, w_{-1} the measured rates
+                if k == 0:
+                    on = p_sx[self._par_acc]
+                    prev = p_sx[self._par_acc + 1:self._par_acc + 3]
+                    g.append(on * (w_sx[3:5] - prev) / h_sx)
+                else:
+                    g.append((w_sx[5 * k + 3:5 * k + 5] - w_sx[5 * k - 2:5 * k]) / h_sx)
+                lbg += [-accel] * 2
+                ubg += [accel] * 2
+            if p.lateral_accel_max_m_s2 is not None:  # |v omega| <= a_lat (no wheel lift)
+                g.append(v * om)
+                lbg.append(-p.lateral_accel_max_m_s2)
+                ubg.append(p.lateral_accel_max_m_s2)
             mids.append(_arc_sx(knots[k], v, om, 0.5 * h_sx))
             reg = reg + p.omega_weight * h_sx * om * om
             if k > 0:
@@ -598,7 +657,7 @@ class PathOptimizer:
         Hessians as ``(xx, xy, yy)`` or ``(xx, xy, xt, yy, yt, tt)``.
         """
         k_max, n_s = self.params.max_components, self.detector.n_mixands
-        blocks = ca.reshape(par[6:self._par_keep], 6, n_s * k_max)
+        blocks = ca.reshape(par[6:self._par_acc], 6, n_s * k_max)
         z = pts - ca.repmat(ca.horzcat(par[3], par[4], 0), m, 1)  # about the origin o
         px, py, th = z[:, 0], z[:, 1], z[:, 2]
         ones_k, ones_m = ca.DM.ones(k_max, 1), ca.DM.ones(m, 1)
@@ -757,7 +816,8 @@ class PathOptimizer:
               mixture_scale: float = 1.0, dt_out_s: float = 0.1,
               arena_bounds_m: tuple[float, float, float, float] | None = None,
               force_failure: bool = False,
-              keepout: np.ndarray | None = None) -> PathSolution:
+              keepout: np.ndarray | None = None,
+              start_wheel_rates_rad_s: np.ndarray | None = None) -> PathSolution:
         """Plan from ``start_pose`` at ``t0_s`` to ``goal_xy`` at ``t0_s + time_to_go_s``.
 
         Parameters
@@ -777,6 +837,10 @@ class PathOptimizer:
         keepout : optional (k, 5) moving discs the knots keep out of, each
             ``(x m, y m, vx m/s, vy m/s, radius m)`` at ``t0_s`` (e.g. tracked OIs' means,
             radius robot + OI + margin); the ``params.keepout_bodies`` nearest are used.
+        start_wheel_rates_rad_s : optional (2,) measured (left, right) wheel rates, rad/s;
+            with ``params.wheel_accel_max_rad_s2`` the first stage starts from them
+            (clipped to the planning limits). Ignored without an acceleration limit;
+            ``None`` leaves the first stage free.
 
         Returns
         -------
@@ -793,6 +857,7 @@ class PathOptimizer:
         cols, n_used, pruned = self._prune(start, goal, time_to_go_s, s_x, mixture,
                                            float(mixture_scale))
         par = np.concatenate([[h], goal, start, cols.ravel(order="F"),
+                              self._accel_params(start_wheel_rates_rad_s),
                               self._keepout_params(start, time_to_go_s, keepout)])
         cont = self._continuation(t0_s, t_end, goal)
         if cont is not None:
@@ -978,6 +1043,20 @@ class PathOptimizer:
                     b_cov[keep, 0, 1], b_cov[keep, 1, 1]])
                 cols[3, l, nk:] = cols[5, l, nk:] = 1.0  # padding: zero weight, unit cov
         return cols.reshape(6, n_s * k_max), nk, pruned
+
+    def _accel_params(self, wheel_rates: np.ndarray | None) -> np.ndarray:
+        """(3,) ``(on, w_L, w_R)`` for the first stage's acceleration rows; () without them."""
+        if self.params.wheel_accel_max_rad_s2 is None:
+            return np.zeros(0)
+        if wheel_rates is None:
+            return np.zeros(3)  # on = 0: the rows read 0 whatever w_0 is
+        w = np.asarray(wheel_rates, dtype=float).reshape(2)
+        if not np.all(np.isfinite(w)):
+            raise ValueError(f"start_wheel_rates_rad_s: expected a finite (2,) array, got "
+                             f"{wheel_rates!r}")
+        # Clipped to the planning limits, so the first stage is never infeasible by
+        # construction (the tracker may briefly run the wheels above them).
+        return np.concatenate([[1.0], np.clip(w, -self._w_max, self._w_max)])
 
     def _keepout_params(self, start: np.ndarray, horizon_s: float,
                         keepout: np.ndarray | None) -> np.ndarray:
