@@ -17,7 +17,12 @@ is capped:
 
     v_i (h_i . b_ij) <= v_max clip((g_ij - c) / D, 0, 1),
 
-with clearance ``c`` and braking distance ``D``. Motion sideways or away
+with clearance ``c`` and braking distance ``D``, at least ``v_max^2 / (2 a_b)``
+so that a robot at top speed can stop at the braking deceleration ``a_b``
+(2.5 m/s^2, within the motors' 2.8): 0.2 m at 1 m/s, 1.27 m at 2.5 m/s. (With
+a fixed 0.2 m a 2.5 m/s robot would have needed 15.6 m/s^2; in study 1 at 2.3 m/s
+of excess authority it was touching its OI 24 % of the time and pushed it 2 m
+off its course.) Motion sideways or away
 (``h_i . b_ij <= 0``) is never limited, so a robot can always drive past or
 back off, and turning on the spot is always allowed. Between two robots
 facing each other both caps apply; the planners re-plan every ``dt`` and
@@ -47,21 +52,25 @@ class GuardParams:
     braking_distance_m : the cap rises linearly from 0 at ``c`` to ``v_max`` at
         ``c + D``, m. From 1 m/s over 0.2 m that asks for about 2.5 m/s^2, within what the
         motors give (0 to 0.95 m/s in 0.34 s, models/diff_drive/README.md).
+    braking_decel_m_s2 : the braking distance is at least ``v_max^2 / (2 a_b)`` with
+        this ``a_b``, m/s^2, so that faster robots start braking earlier.
     enabled : ``False`` passes every command through unchanged.
     """
 
     clearance_m: float = 0.05
     braking_distance_m: float = 0.2
+    braking_decel_m_s2: float = 2.5
     enabled: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("clearance_m", "braking_distance_m"):
+        for name in ("clearance_m", "braking_distance_m", "braking_decel_m_s2"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"GuardParams.{name} = {value!r}: must be a finite number >= 0")
-        if self.braking_distance_m <= 0:
-            raise ValueError(f"GuardParams.braking_distance_m = {self.braking_distance_m!r}: "
-                             "must be positive")
+        for name in ("braking_distance_m", "braking_decel_m_s2"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"GuardParams.{name} = {getattr(self, name)!r}: "
+                                 "must be positive")
 
 
 class CollisionGuard:
@@ -79,6 +88,9 @@ class CollisionGuard:
         self.params = params
         self.robot_radius_m = float(robot_radius_m)
         self.max_speed_m_s = float(max_speed_m_s)
+        #: ``D``, m: the configured distance, or longer where top speed needs it.
+        self.braking_distance_m = max(params.braking_distance_m, self.max_speed_m_s ** 2
+                                      / (2.0 * params.braking_decel_m_s2))
 
     def command(self, poses: np.ndarray, v_omega: np.ndarray, obstacles_xy: np.ndarray,
                 obstacle_radii_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -113,7 +125,7 @@ class CollisionGuard:
         towards = np.nan_to_num(towards, nan=0.0)
         gap = dist - self.robot_radius_m - radii[None, :]
         p = self.params
-        allowed = self.max_speed_m_s * np.clip((gap - p.clearance_m) / p.braking_distance_m,
+        allowed = self.max_speed_m_s * np.clip((gap - p.clearance_m) / self.braking_distance_m,
                                                0.0, 1.0)
         with np.errstate(divide="ignore"):
             cap = np.where(towards > 1e-9, allowed / np.maximum(towards, 1e-9), np.inf)

@@ -67,3 +67,22 @@ def test_bad_parameters_name_the_field() -> None:
         GuardParams(clearance_m=-1.0)
     with pytest.raises(ValueError, match="braking_distance_m"):
         GuardParams(braking_distance_m=0.0)
+    with pytest.raises(ValueError, match="braking_decel_m_s2"):
+        GuardParams(braking_decel_m_s2=0.0)
+
+
+def test_faster_robots_brake_from_farther_away() -> None:
+    """D >= v_max^2 / (2 a_b): 0.2 m at 1 m/s (unchanged), 1.25 m at 2.5 m/s."""
+    assert GUARD.braking_distance_m == 0.2
+    fast = CollisionGuard(GuardParams(clearance_m=0.05, braking_distance_m=0.2),
+                          robot_radius_m=0.2, max_speed_m_s=2.5)
+    assert fast.braking_distance_m == pytest.approx(2.5**2 / (2 * 2.5))
+    poses, cmd = np.array([[0.0, 0.0, 0.0]]), np.array([[2.5, 0.0]])
+    # A body 1 m ahead (gap 0.65 m): 2.5 m/s needs 1.25 m to stop at 2.5 m/s^2.
+    vw, slowed = fast.command(poses, cmd, np.array([[1.0, 0.0]]), np.array([0.15]))
+    assert slowed[0] and vw[0, 0] == pytest.approx(2.5 * (0.65 - 0.05) / 1.25)
+    # Every speed the cap allows can stop before the clearance at a_b.
+    for centre_m in np.linspace(0.45, 2.0, 32):
+        vw, _ = fast.command(poses, cmd, np.array([[centre_m, 0.0]]), np.array([0.15]))
+        gap = centre_m - 0.35 - 0.05
+        assert vw[0, 0] ** 2 / (2 * 2.5) <= max(gap, 0.0) + 1e-12

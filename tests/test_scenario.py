@@ -77,3 +77,19 @@ def test_override_changes_one_field() -> None:
 def test_max_wheel_speed_follows_top_speed() -> None:
     s = load_scenario("paper-multi")
     assert s.robots.max_wheel_speed_rad_s == pytest.approx(1.0 / 0.05)
+
+
+def test_path_acceleration_limits_reach_the_path_ocp() -> None:
+    from jet_mj.planning.jet import JetPlanner
+
+    plain = JetPlanner(load_scenario("paper-single"))
+    assert plain.paths[0].params.wheel_accel_max_rad_s2 is None
+    assert plain.paths[0].params.lateral_accel_max_m_s2 is None
+    s = load_scenario("paper-single", ["planner.path_accel_limit_m_s2=2.8",
+                                       "planner.path_lateral_accel_limit_m_s2=4"])
+    limited = JetPlanner(s).paths[0].params
+    assert limited.wheel_accel_max_rad_s2 == pytest.approx(2.8 / 0.05)  # at the rim
+    assert limited.lateral_accel_max_m_s2 == 4.0
+    for key in ("planner.path_accel_limit_m_s2", "planner.path_lateral_accel_limit_m_s2"):
+        with pytest.raises(ScenarioError, match=key.replace(".", r"\.")):
+            load_scenario("paper-single", [f"{key}=-1"])
