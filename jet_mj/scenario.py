@@ -129,7 +129,8 @@ class RobotsConfig:
         OI (:mod:`controllers.collision_guard`); ``false`` gives the paper's point robots.
     guard_clearance_m : footprint gap at which the guard stops motion towards a body, m.
     guard_braking_distance_m : the guard's speed cap rises from 0 at the clearance to the
-        top speed this much farther out, m.
+        top speed this much farther out, m; the guard uses at least
+        ``max_speed_m_s^2 / (2 x 2.5 m/s^2)``, so that a faster robot still stops.
     """
 
     count: int = 1

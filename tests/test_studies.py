@@ -278,24 +278,26 @@ def test_multi_quick(tmp_path):
 
 
 @pytest.mark.slow
-# strict: the runs are seeded and deterministic, so a pass means the README is stale.
+# strict: the runs are seeded and deterministic, so a pass means docs/studies.md is stale.
 @pytest.mark.xfail(strict=True, reason=(
-    "known disagreement with the paper's Fig. SingleRobot, measured 60 s runs: mean distance "
-    "to the OI path 0.274 / 0.323 / 2.192 m and prior mass swept 0.480 / 0.468 / 0.287 at "
-    "0.3 / 0.8 / 2.3 m/s excess authority; the mass does not grow and no run visits the peak; "
-    "at 2.3 m/s the robot loses its OI (the path OCP has no acceleration limit; "
-    "docs/studies.md)"))
+    "known disagreement with the paper's Fig. SingleRobot (docs/studies.md, measured 60 s "
+    "runs, seeds 0-4, with the path OCP's dynamic limits): the mean distance to the OI path "
+    "and the prior mass swept grow with authority, but the robot visits the peak in 0, 1 "
+    "and 4 of 5 runs at 0.3 / 0.8 / 2.3 m/s excess authority"))
 def test_control_authority_full_claims(tmp_path):
+    """The paper's claims on the means over seeds (one run per level flips with noise)."""
     doc = S.run_study("control-authority", tmp_path)
-    runs = sorted(doc["runs"], key=lambda r: r["excess_authority_m_s"])
-    summary = [(r["excess_authority_m_s"], round(r["mean_distance_to_oi_path_m"], 3),
-                round(r["prior_mass_swept"], 3), round(r["min_distance_to_peak_m"], 2))
-               for r in runs]
-    dist = [r["mean_distance_to_oi_path_m"] for r in runs]
-    mass = [r["prior_mass_swept"] for r in runs]
-    assert dist == sorted(dist) and len(set(dist)) == len(dist), summary
-    assert mass == sorted(mass) and len(set(mass)) == len(mass), summary
-    assert all(r["visits_peak"] for r in runs), summary
+    levels = sorted(doc["by_authority"], key=float)
+    assert [float(a) for a in levels] == [0.3, 0.8, 2.3]
+    assert len(doc["seed_runs"]) == 3 * len(doc["seeds"]) == 15
+    summary = {a: (doc["by_authority"][a]["mean_distance_to_oi_path_m"]["mean"],
+                   doc["by_authority"][a]["prior_mass_swept"]["mean"],
+                   doc["by_authority"][a]["visits_peak_share"]) for a in levels}
+    dist = [summary[a][0] for a in levels]
+    mass = [summary[a][1] for a in levels]
+    assert all(b > a for a, b in zip(dist, dist[1:], strict=False)), summary
+    assert all(b > a for a, b in zip(mass, mass[1:], strict=False)), summary
+    assert all(r["visits_peak"] for r in doc["seed_runs"]), summary
 
 
 @pytest.fixture(scope="module")

@@ -701,6 +701,17 @@ class ControlAuthorityParams:
     quick_duration_s : the same with ``quick=True`` (tests).
     accel_noise_q : the tracking model's process noise, m^2/s^3 (``None`` keeps
         the scenario's); the OI itself moves deterministically.
+    path_limits : scenario overrides that give JET's path OCP the robot's dynamic
+        limits: wheel acceleration 2.8 m/s^2 (the motors' torque limit) and centripetal
+        acceleration 4 m/s^2 (below the 6 m/s^2 at which an inner wheel lifts at
+        2.5 m/s). Without them the 2.3 m/s run plans turns that lift a wheel, its
+        odometry fails and it loses its OI (docs/studies.md); at 0.3 and 0.8 m/s they
+        are nearly inactive. ``()`` gives the paper's kinematic OCP.
+    seeds : root seeds; every authority runs once per seed (the OI's motion is the
+        same, the seed moves sensing and localisation noise). The first seed's runs
+        are ``runs`` and the figure; the claims use the means over all seeds
+        (one deterministic run per level turned out to flip with any perturbation).
+        ``quick=True`` runs the first seed only.
     extra_overrides : further ``KEY=VALUE`` scenario overrides.
     grid_cell_m : cell of the grid on which the prior's mass is integrated, m.
     peak_visit_radius_m : the robot *visits* the peak if it comes this close to
@@ -719,6 +730,9 @@ class ControlAuthorityParams:
     duration_s: float = 60.0
     quick_duration_s: float = 3.0
     accel_noise_q: float | None = CALIBRATED_ACCEL_NOISE_Q_M2_S3
+    path_limits: tuple[str, ...] = ("planner.path_accel_limit_m_s2=2.8",
+                                    "planner.path_lateral_accel_limit_m_s2=4.0")
+    seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
     extra_overrides: tuple[str, ...] = ()
     grid_cell_m: float = 0.05
     peak_visit_radius_m: float = 0.78
@@ -730,6 +744,8 @@ class ControlAuthorityParams:
         if not self.excess_authorities_m_s or any(a <= 0 for a in self.excess_authorities_m_s):
             raise ValueError(f"excess_authorities_m_s = {self.excess_authorities_m_s!r}: "
                              "need positive values")
+        if not self.seeds or len(set(self.seeds)) != len(self.seeds):
+            raise ValueError(f"seeds = {self.seeds!r}: need distinct seeds")
         for name in ("duration_s", "quick_duration_s", "grid_cell_m", "peak_visit_radius_m",
                      "swept_radius_m", "plan_every_s"):
             v = getattr(self, name)
@@ -955,18 +971,21 @@ def control_authority_study(params: ControlAuthorityParams | None = None, *,
     The ``study.json`` dict and, per run, the arrays the figure needs.
     """
     params = params if params is not None else ControlAuthorityParams()
-    base = load_scenario(params.scenario, list(params.extra_overrides))
+    base = load_scenario(params.scenario, [*params.path_limits, *params.extra_overrides])
     state0 = np.asarray(base.targets.states, dtype=float).reshape(-1, 4)[0]
     oi_speed = float(math.hypot(state0[2], state0[3]))
     duration = params.quick_duration_s if quick else params.duration_s
-    common = [f"duration_s={duration}", *params.extra_overrides]
+    common = [f"duration_s={duration}", *params.path_limits, *params.extra_overrides]
     if params.accel_noise_q is not None:
         common.append(f"targets.accel_noise_q={params.accel_noise_q}")
+    seeds = params.seeds[:1] if quick else params.seeds
+    levels = params.excess_authorities_m_s
     specs = [_EpisodeSpec(scenario=params.scenario, overrides=(
-        *common, f"robots.max_speed_m_s={oi_speed + a!r}"))
-        for a in params.excess_authorities_m_s]
+        *common, f"seed={seed}", f"robots.max_speed_m_s={oi_speed + a!r}"))
+        for seed in seeds for a in levels]
     workers = params.workers if params.workers is not None else _default_workers(len(specs))
-    outs = _pool_map(_run_recorded_episode, specs, workers, progress)
+    every_out = _pool_map(_run_recorded_episode, specs, workers, progress)
+    outs = every_out[:len(levels)]  # the first seed: runs and the figure
 
     sc0 = outs[0]["result"].scenario
     pts, prior, extent = _prior_grid(sc0, params.grid_cell_m)
@@ -998,14 +1017,23 @@ def control_authority_study(params: ControlAuthorityParams | None = None, *,
                        "planned": [rec.plans[k][0][1] for k in range(0, len(rec.t_s), every)],
                        "prior": prior, "extent": extent})
 
+    seed_runs = list(runs)
+    for k, out in enumerate(every_out[len(levels):]):
+        res, rec = out["result"], out["recorder"]
+        seed_runs.append(_authority_metrics(res, rec, levels[k % len(levels)], oi_speed, pts,
+                                            prior, cell_area, peak_xy, peak_density, params))
+    for k, r in enumerate(seed_runs):
+        r["seed"] = int(seeds[k // len(levels)])
+    by_level = _by_authority(seed_runs, levels)
+
     def increasing(key: str) -> bool:
-        vals = [r[key] for r in sorted(runs, key=lambda r: r["excess_authority_m_s"])]
+        vals = [by_level[str(a)][key]["mean"] for a in sorted(levels)]
         return bool(all(b > a for a, b in zip(vals, vals[1:], strict=False)))
 
     claims = {
         "mean_distance_grows_with_authority": increasing("mean_distance_to_oi_path_m"),
         "mass_swept_grows_with_authority": increasing("prior_mass_swept"),
-        "visits_peak_in_every_run": bool(all(r["visits_peak"] for r in runs)),
+        "visits_peak_in_every_run": bool(all(r["visits_peak"] for r in seed_runs)),
     }
     result = {
         "params": asdict(params),
@@ -1051,10 +1079,35 @@ def control_authority_study(params: ControlAuthorityParams | None = None, *,
                                "step: a controller error, the start of each plan)",
         },
         "runs": runs,
+        "seeds": [int(x) for x in seeds],
+        "seed_runs": [{key: r[key] for key in _SEED_RUN_KEYS} for r in seed_runs],
+        "by_authority": by_level,
         "claims": claims,
         "passed": bool(all(claims.values())),
     }
     return result, arrays
+
+
+_SEED_RUN_KEYS = ("seed", "excess_authority_m_s", "mean_distance_to_oi_path_m",
+                  "prior_mass_swept", "min_distance_to_peak_m", "visits_peak",
+                  "reference_gap_m", "oi_path_crossings")
+
+
+def _by_authority(seed_runs: Sequence[dict[str, Any]], levels: Sequence[float]
+                  ) -> dict[str, Any]:
+    """Per authority: mean, standard error (n - 1) and values over seeds of the claims' keys."""
+    out: dict[str, Any] = {}
+    for a in levels:
+        rows = [r for r in seed_runs if r["excess_authority_m_s"] == a]
+        entry: dict[str, Any] = {"runs": len(rows), "visits_peak_share": float(
+            np.mean([r["visits_peak"] for r in rows]))}
+        for key in ("mean_distance_to_oi_path_m", "prior_mass_swept", "min_distance_to_peak_m"):
+            v = np.array([r[key] for r in rows], dtype=float)
+            se = float(v.std(ddof=1) / math.sqrt(len(v))) if len(v) > 1 else None
+            entry[key] = {"mean": float(v.mean()), "standard_error": se,
+                          "values": [float(x) for x in v]}
+        out[str(a)] = entry
+    return out
 
 
 # ===========================================================================
@@ -1249,17 +1302,26 @@ def _figures_control_authority(out_dir: Path, study: dict[str, Any],
     fig.axes[0].plot([], [], color="m", ls=":", label="OI, no contact")
     fig.axes[0].legend(fontsize=7, loc="upper left")
     paths = F.save_figure(fig, out_dir / "control_authority")
-    runs = study["runs"]
-    x = [r["excess_authority_m_s"] for r in runs]
     fig2 = F.new_figure(10.0, 3.0)
     axes = fig2.subplots(1, 3)
     series = [("mean_distance_to_oi_path_m", "mean distance to OI path (m)"),
               ("prior_mass_swept", "prior mass swept"),
-              ("planned_realised_gap_m", "planned-realised gap (m)")]
+              ("min_distance_to_peak_m", "closest approach to the peak (m)")]
+    levels = sorted(study["by_authority"], key=float)
     for ax, (key, label) in zip(axes, series, strict=True):
-        ax.plot(x, [r[key] for r in runs], "o-")
+        # Every seed as a dot, the seeds' mean with one standard error.
+        for r in study["seed_runs"]:
+            ax.plot(r["excess_authority_m_s"], r[key], ".", color="0.6", zorder=2)
+        mean = [study["by_authority"][a][key]["mean"] for a in levels]
+        se = [study["by_authority"][a][key]["standard_error"] or 0.0 for a in levels]
+        ax.errorbar([float(a) for a in levels], mean, yerr=se, fmt="o-", capsize=3,
+                    label=f"mean of {len(study['seeds'])} seeds, 1 s.e.")
         ax.set_xlabel("excess authority (m/s)")
         ax.set_ylabel(label)
+    axes[2].axhline(study["params"]["peak_visit_radius_m"], color="C1", ls="--", lw=1.0,
+                    label="visit radius")
+    axes[0].legend(fontsize=7)
+    axes[2].legend(fontsize=7)
     paths += F.save_figure(fig2, out_dir / "control_authority_metrics")
     return [p.name for p in paths]
 
