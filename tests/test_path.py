@@ -214,8 +214,8 @@ def test_forced_failure_falls_back_to_a_feasible_reference() -> None:
                        good.reference.sample(again.reference.times_s)[:, :2], atol=1e-9)
     assert opt.stats.as_dict() == {
         "solves": 3, "successes": 1, "failures": 2, "forced_failures": 2, "relaxed": 0,
-        "retargeted": 0, "keepout_dropped": 0, "warm_starts": 0, "fallback_previous": 1,
-        "fallback_straight": 1}
+        "retargeted": 0, "keepout_dropped": 0, "limits_dropped": 0, "warm_starts": 0,
+        "fallback_previous": 1, "fallback_straight": 1}
 
 
 def test_unreachable_goal_ends_at_the_closest_reachable_point() -> None:
@@ -454,3 +454,21 @@ def test_acceleration_limit_off_leaves_the_problem_unchanged() -> None:
         PathParams(wheel_accel_max_rad_s2=0.0)
     with pytest.raises(ValueError, match="start_wheel_rates_rad_s"):
         _solve(limited, start_wheel_rates_rad_s=np.array([np.nan, 0.0]))
+
+
+def test_limits_that_cannot_be_met_are_dropped_not_failed() -> None:
+    """0.9 m/s straight at the arena margin 5 cm ahead: it cannot brake within 2.8 m/s^2."""
+    opt = PathOptimizer(PathParams(wheel_accel_max_rad_s2=ACCEL_RAD_S2), LIMITS, RING)
+    cruise = np.full(2, 0.9 / LIMITS.wheel_radius_m)
+    sol = _solve(opt, start_pose=np.array([5.65, 0.0, 0.0]), goal_xy=np.array([4.5, 0.0]),
+                 time_to_go_s=2.0, arena_bounds_m=(-6, 6, -6, 6),
+                 start_wheel_rates_rad_s=cruise)
+    assert opt.stats.limits_dropped == 1 and opt.stats.failures == 0
+    assert sol.status in ("solved", "relaxed", "retargeted"), sol.solver_status
+    assert np.all(sol.knot_states[1:-1, 0] <= 5.7 + 1e-6)  # the margin still holds
+    # The same start at 0.3 m/s can brake in time: the limits stay.
+    slow = PathOptimizer(PathParams(wheel_accel_max_rad_s2=ACCEL_RAD_S2), LIMITS, RING)
+    _solve(slow, start_pose=np.array([5.65, 0.0, 0.0]), goal_xy=np.array([4.5, 0.0]),
+           time_to_go_s=2.0, arena_bounds_m=(-6, 6, -6, 6),
+           start_wheel_rates_rad_s=np.full(2, 0.3 / LIMITS.wheel_radius_m))
+    assert slow.stats.limits_dropped == 0 and slow.stats.failures == 0

@@ -110,7 +110,10 @@ reference gap of 0.6 m, and the robot lost its OI). With
     -a <= (w_k - w_{k-1}) / h <= a    (both wheels),    w_{-1} = the measured rates,
 
 stage by stage like the keep-out rows, so the warm start's multiplier shift
-is unchanged. Without measured rates (``on = 0``) the first stage is free.
+is unchanged. Without measured rates the first stage is free. A robot at
+speed may be unable to brake in time for a wall margin or a keep-out disc;
+if the problem is infeasible without the keep-out too, it is solved once more
+with every limit row zeroed by a parameter (``PathStats.limits_dropped``).
 Turns are the second limit. The wheel-rate bounds ``|v| + |omega| L / 2 <=
 v_max`` allow a centripetal acceleration ``|v omega|`` of up to ``v_max^2 /
 (2 L)`` (at ``v = v_max / 2``): 1.7 m/s^2 at 1 m/s, but 10.4 m/s^2 at
@@ -367,7 +370,8 @@ class PathStats:
     ``retargeted`` or ``failures`` (the NLP did not deliver: solver failure, forced
     failure, exception), and each failure as exactly one of ``fallback_previous``
     and ``fallback_straight``. ``keepout_dropped`` counts solves re-run without the
-    keep-out discs after they made the problem infeasible.
+    keep-out discs after they made the problem infeasible, ``limits_dropped`` those
+    re-run without the dynamic limits (and the keep-out) after that failed too.
     """
 
     solves: int = 0
@@ -377,6 +381,7 @@ class PathStats:
     relaxed: int = 0
     retargeted: int = 0
     keepout_dropped: int = 0
+    limits_dropped: int = 0
     warm_starts: int = 0
     fallback_previous: int = 0
     fallback_straight: int = 0
@@ -507,9 +512,11 @@ class PathOptimizer:
         # vy, r^2) in the world frame.
         n_keep = p.keepout_bodies
         accel = p.wheel_accel_max_rad_s2
-        # Acceleration limit: (on, w_L, w_R) of the start, between the GM and keep-out blocks.
+        self._limited = accel is not None or p.lateral_accel_max_m_s2 is not None
+        # Dynamic limits: (on, on at stage 0, w_L, w_R of the start), between the GM and
+        # keep-out blocks; on = 0 zeroes every limit row (the limits-dropped attempt).
         self._par_acc = 6 + 6 * n_s * k_max
-        self._par_keep = self._par_acc + (3 if accel is not None else 0)
+        self._par_keep = self._par_acc + (4 if self._limited else 0)
         n_par = self._par_keep + 5 * n_keep
         w_sx, p_sx = ca.SX.sym("w", nw), ca.SX.sym("p", n_par)
         h_sx = p_sx[0]
@@ -538,17 +545,17 @@ class PathOptimizer:
                 g.append(ca.dot(d, d) - b[4])
                 lbg.append(0.0)
                 ubg.append(ca.inf)
+            on = p_sx[self._par_acc] if self._limited else None
             if accel is not None:  # |w_k - w_{k-1}| / h <= a, w_{-1} the measured rates
                 if k == 0:
-                    on = p_sx[self._par_acc]
-                    prev = p_sx[self._par_acc + 1:self._par_acc + 3]
-                    g.append(on * (w_sx[3:5] - prev) / h_sx)
+                    prev = p_sx[self._par_acc + 2:self._par_acc + 4]
+                    g.append(on * p_sx[self._par_acc + 1] * (w_sx[3:5] - prev) / h_sx)
                 else:
-                    g.append((w_sx[5 * k + 3:5 * k + 5] - w_sx[5 * k - 2:5 * k]) / h_sx)
+                    g.append(on * (w_sx[5 * k + 3:5 * k + 5] - w_sx[5 * k - 2:5 * k]) / h_sx)
                 lbg += [-accel] * 2
                 ubg += [accel] * 2
             if p.lateral_accel_max_m_s2 is not None:  # |v omega| <= a_lat (no wheel lift)
-                g.append(v * om)
+                g.append(on * v * om)
                 lbg.append(-p.lateral_accel_max_m_s2)
                 ubg.append(p.lateral_accel_max_m_s2)
             mids.append(_arc_sx(knots[k], v, om, 0.5 * h_sx))
@@ -898,16 +905,23 @@ class PathOptimizer:
             if np.any(keep[:, 4] > 0):
                 # An OI driving at a robot that cannot reverse can make the keep-out
                 # infeasible: then plan without it (the collision guard still acts).
-                attempts.append(None)  # built below only if it runs
+                attempts.append("keepout")  # built below only if it runs
+            if self._limited:
+                # A robot at speed near a wall or a body may be unable to brake in time
+                # within the limits: then plan without them, and without the keep-out.
+                attempts.append("limits")
             best = None
             for k_try, attempt in enumerate(attempts):
                 if best is not None and k_try >= len(guesses):
-                    break  # the keep-out was feasible
-                if k_try == len(guesses):
-                    self.stats.keepout_dropped += 1
-                if attempt is None:
+                    break  # the fuller problem was feasible
+                if isinstance(attempt, str):
                     inert = par.copy()
                     inert[self._par_keep:] = self._keepout_params(start, time_to_go_s, None)
+                    if attempt == "keepout":
+                        self.stats.keepout_dropped += 1
+                    else:
+                        self.stats.limits_dropped += 1
+                        inert[self._par_acc] = 0.0
                     if straight is None:
                         straight = self._straight(start, goal, time_to_go_s)
                     attempt = (self._solver_cold, ca.DM(inert), straight, 0.0, 0.0)
@@ -1045,18 +1059,21 @@ class PathOptimizer:
         return cols.reshape(6, n_s * k_max), nk, pruned
 
     def _accel_params(self, wheel_rates: np.ndarray | None) -> np.ndarray:
-        """(3,) ``(on, w_L, w_R)`` for the first stage's acceleration rows; () without them."""
-        if self.params.wheel_accel_max_rad_s2 is None:
+        """(4,) ``(on, on at stage 0, w_L, w_R)`` for the dynamic-limit rows; () without."""
+        if not self._limited:
             return np.zeros(0)
         if wheel_rates is None:
-            return np.zeros(3)  # on = 0: the rows read 0 whatever w_0 is
-        w = np.asarray(wheel_rates, dtype=float).reshape(2)
+            return np.array([1.0, 0.0, 0.0, 0.0])  # stage 0 free
+        w = np.array(wheel_rates, dtype=float).reshape(2)
         if not np.all(np.isfinite(w)):
             raise ValueError(f"start_wheel_rates_rad_s: expected a finite (2,) array, got "
                              f"{wheel_rates!r}")
-        # Clipped to the planning limits, so the first stage is never infeasible by
-        # construction (the tracker may briefly run the wheels above them).
-        return np.concatenate([[1.0], np.clip(w, -self._w_max, self._w_max)])
+        # Projected onto what stage 0 may command (|w| <= w_max, and v >= 0 unless reverse
+        # is allowed), so that w_0 = w_{-1} is always feasible for the rows themselves.
+        w = np.clip(w, -self._w_max, self._w_max)
+        if not self.params.allow_reverse and w.sum() < 0:
+            w -= 0.5 * w.sum()
+        return np.concatenate([[1.0, 1.0], w])
 
     def _keepout_params(self, start: np.ndarray, horizon_s: float,
                         keepout: np.ndarray | None) -> np.ndarray:
