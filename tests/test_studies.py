@@ -277,26 +277,40 @@ def test_multi_quick(tmp_path):
 # ---------------------------------------------------------------------------
 
 
+def test_paired_steps_need_the_seeds_to_agree():
+    """A step grows only if the per-seed differences clear a one-sided 5 % t-test."""
+    def runs(values: dict[float, list[float]]) -> list[dict]:
+        return [{"excess_authority_m_s": a, "seed": s, "m": v}
+                for a, vs in values.items() for s, v in enumerate(vs)]
+    clear = S._paired_steps(runs({0.3: [1.0, 1.1, 0.9], 0.8: [1.5, 1.7, 1.4]}), [0.3, 0.8], "m")
+    assert clear[0]["grows"] and clear[0]["seeds_up"] == 3
+    assert clear[0]["mean_difference"] == pytest.approx(0.5333333333333333)
+    # The same mean rise with one seed going down: t = 0.87 < t_{0.95, 2} = 2.92.
+    mixed = S._paired_steps(runs({0.3: [1.0, 1.1, 0.9], 0.8: [2.0, 1.6, 0.0]}), [0.3, 0.8], "m")
+    assert not mixed[0]["grows"] and mixed[0]["seeds_up"] == 2
+    assert mixed[0]["t_critical_95"] == pytest.approx(2.919986, rel=1e-6)
+    one = S._paired_steps(runs({0.3: [1.0], 0.8: [1.2], 2.3: [1.1]}), [0.3, 0.8, 2.3], "m")
+    assert [st["grows"] for st in one] == [True, False] and one[0]["standard_error"] is None
+
+
 @pytest.mark.slow
 # strict: the runs are seeded and deterministic, so a pass means docs/studies.md is stale.
 @pytest.mark.xfail(strict=True, reason=(
     "known disagreement with the paper's Fig. SingleRobot (docs/studies.md, measured 60 s "
     "runs, seeds 0-4, with the path OCP's dynamic limits): the mean distance to the OI path "
-    "and the prior mass swept grow with authority, but the robot visits the peak in 0, 1 "
-    "and 4 of 5 runs at 0.3 / 0.8 / 2.3 m/s excess authority"))
+    "grows with authority, the prior mass swept does not grow from 0.3 to 0.8 m/s, and the "
+    "robot visits the peak in 0, 0 and 3 of 5 runs at 0.3 / 0.8 / 2.3 m/s"))
 def test_control_authority_full_claims(tmp_path):
-    """The paper's claims on the means over seeds (one run per level flips with noise)."""
+    """The paper's claims, judged over seeds (one run per level flips with noise)."""
     doc = S.run_study("control-authority", tmp_path)
-    levels = sorted(doc["by_authority"], key=float)
-    assert [float(a) for a in levels] == [0.3, 0.8, 2.3]
-    assert len(doc["seed_runs"]) == 3 * len(doc["seeds"]) == 15
-    summary = {a: (doc["by_authority"][a]["mean_distance_to_oi_path_m"]["mean"],
-                   doc["by_authority"][a]["prior_mass_swept"]["mean"],
-                   doc["by_authority"][a]["visits_peak_share"]) for a in levels}
-    dist = [summary[a][0] for a in levels]
-    mass = [summary[a][1] for a in levels]
-    assert all(b > a for a, b in zip(dist, dist[1:], strict=False)), summary
-    assert all(b > a for a, b in zip(mass, mass[1:], strict=False)), summary
+    assert len(doc["seed_runs"]) == 3 * len(doc["seeds"]) == 30
+    steps = {key: [(st["from_m_s"], st["to_m_s"], round(st["mean_difference"], 4),
+                    st["seeds_up"], st["grows"]) for st in v]
+             for key, v in doc["authority_steps"].items()}
+    visits = {a: e["visits_peak_share"] for a, e in doc["by_authority"].items()}
+    summary = {"steps": steps, "visits": visits}
+    assert all(st[-1] for st in steps["mean_distance_to_oi_path_m"]), summary
+    assert all(st[-1] for st in steps["prior_mass_swept"]), summary
     assert all(r["visits_peak"] for r in doc["seed_runs"]), summary
 
 

@@ -709,9 +709,13 @@ class ControlAuthorityParams:
         are nearly inactive. ``()`` gives the paper's kinematic OCP.
     seeds : root seeds; every authority runs once per seed (the OI's motion is the
         same, the seed moves sensing and localisation noise). The first seed's runs
-        are ``runs`` and the figure; the claims use the means over all seeds
-        (one deterministic run per level turned out to flip with any perturbation).
-        ``quick=True`` runs the first seed only.
+        are ``runs`` and the figure. A quantity *grows with authority* if every step
+        up passes a one-sided paired t-test at 5 % over the seeds
+        (:func:`_paired_steps`): one deterministic run per level turned out to flip
+        with any perturbation. Ten seeds: on a first five-seed run the per-seed
+        steps of distance and mass had standard deviations of about 0.04 for mean
+        rises of 0.03 to 0.04 (0.8 to 2.3 m/s), for which a one-sided 5 % test has
+        about 80 % power at n = 8 to 10. ``quick=True`` runs the first seed only.
     extra_overrides : further ``KEY=VALUE`` scenario overrides.
     grid_cell_m : cell of the grid on which the prior's mass is integrated, m.
     peak_visit_radius_m : the robot *visits* the peak if it comes this close to
@@ -732,7 +736,7 @@ class ControlAuthorityParams:
     accel_noise_q: float | None = CALIBRATED_ACCEL_NOISE_Q_M2_S3
     path_limits: tuple[str, ...] = ("planner.path_accel_limit_m_s2=2.8",
                                     "planner.path_lateral_accel_limit_m_s2=4.0")
-    seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
+    seeds: tuple[int, ...] = tuple(range(10))
     extra_overrides: tuple[str, ...] = ()
     grid_cell_m: float = 0.05
     peak_visit_radius_m: float = 0.78
@@ -1025,14 +1029,12 @@ def control_authority_study(params: ControlAuthorityParams | None = None, *,
     for k, r in enumerate(seed_runs):
         r["seed"] = int(seeds[k // len(levels)])
     by_level = _by_authority(seed_runs, levels)
-
-    def increasing(key: str) -> bool:
-        vals = [by_level[str(a)][key]["mean"] for a in sorted(levels)]
-        return bool(all(b > a for a, b in zip(vals, vals[1:], strict=False)))
-
+    steps = {key: _paired_steps(seed_runs, levels, key)
+             for key in ("mean_distance_to_oi_path_m", "prior_mass_swept")}
     claims = {
-        "mean_distance_grows_with_authority": increasing("mean_distance_to_oi_path_m"),
-        "mass_swept_grows_with_authority": increasing("prior_mass_swept"),
+        "mean_distance_grows_with_authority": all(
+            st["grows"] for st in steps["mean_distance_to_oi_path_m"]),
+        "mass_swept_grows_with_authority": all(st["grows"] for st in steps["prior_mass_swept"]),
         "visits_peak_in_every_run": bool(all(r["visits_peak"] for r in seed_runs)),
     }
     result = {
@@ -1082,6 +1084,7 @@ def control_authority_study(params: ControlAuthorityParams | None = None, *,
         "seeds": [int(x) for x in seeds],
         "seed_runs": [{key: r[key] for key in _SEED_RUN_KEYS} for r in seed_runs],
         "by_authority": by_level,
+        "authority_steps": steps,
         "claims": claims,
         "passed": bool(all(claims.values())),
     }
@@ -1091,6 +1094,37 @@ def control_authority_study(params: ControlAuthorityParams | None = None, *,
 _SEED_RUN_KEYS = ("seed", "excess_authority_m_s", "mean_distance_to_oi_path_m",
                   "prior_mass_swept", "min_distance_to_peak_m", "visits_peak",
                   "reference_gap_m", "oi_path_crossings")
+
+
+def _paired_steps(seed_runs: Sequence[dict[str, Any]], levels: Sequence[float],
+                  key: str) -> list[dict[str, Any]]:
+    """Each step up in authority: does ``key`` grow, seed by seed?
+
+    The same seeds run at every level, so each step is judged on the per-seed
+    differences ``d_s = key(b, s) - key(a, s)``: it grows if their mean exceeds
+    ``t_{0.95, n-1}`` standard errors (a one-sided paired t-test at 5 %). With one
+    seed there is no spread, and a step grows if ``d > 0``.
+    """
+    from scipy.stats import t as student_t
+
+    value = {(r["excess_authority_m_s"], r["seed"]): r[key] for r in seed_runs}
+    seeds = sorted({r["seed"] for r in seed_runs})
+    out = []
+    ordered = sorted(levels)
+    for a, b in zip(ordered, ordered[1:], strict=False):
+        d = np.array([value[(b, s)] - value[(a, s)] for s in seeds], dtype=float)
+        n = len(d)
+        se = float(d.std(ddof=1) / math.sqrt(n)) if n > 1 else None
+        if se is None:
+            grows, t_stat, t_crit = bool(d[0] > 0), None, None
+        else:
+            t_crit = float(student_t.ppf(0.95, n - 1))
+            t_stat = float(d.mean() / se) if se > 0 else math.copysign(math.inf, d.mean())
+            grows = bool(t_stat > t_crit)
+        out.append({"from_m_s": a, "to_m_s": b, "mean_difference": float(d.mean()),
+                    "standard_error": se, "t": t_stat, "t_critical_95": t_crit,
+                    "seeds_up": int(np.sum(d > 0)), "grows": grows})
+    return out
 
 
 def _by_authority(seed_runs: Sequence[dict[str, Any]], levels: Sequence[float]
