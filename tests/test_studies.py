@@ -297,9 +297,9 @@ def test_paired_steps_need_the_seeds_to_agree():
 # strict: the runs are seeded and deterministic, so a pass means docs/studies.md is stale.
 @pytest.mark.xfail(strict=True, reason=(
     "known disagreement with the paper's Fig. SingleRobot (docs/studies.md, measured 60 s "
-    "runs, seeds 0-4, with the path OCP's dynamic limits): the mean distance to the OI path "
-    "grows with authority, the prior mass swept does not grow from 0.3 to 0.8 m/s, and the "
-    "robot visits the peak in 0, 0 and 3 of 5 runs at 0.3 / 0.8 / 2.3 m/s"))
+    "runs, seeds 0-9, with the path OCP's dynamic limits): the mean distance to the OI path "
+    "grows with authority, the prior mass swept does not grow from 0.3 to 0.8 m/s (0.008 +- "
+    "0.011), and the robot visits the peak in 0, 2 and 8 of 10 runs at 0.3 / 0.8 / 2.3 m/s"))
 def test_control_authority_full_claims(tmp_path):
     """The paper's claims, judged over seeds (one run per level flips with noise)."""
     doc = S.run_study("control-authority", tmp_path)

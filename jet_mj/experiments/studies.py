@@ -712,7 +712,7 @@ class ControlAuthorityParams:
         are ``runs`` and the figure. A quantity *grows with authority* if every step
         up passes a one-sided paired t-test at 5 % over the seeds
         (:func:`_paired_steps`): one deterministic run per level turned out to flip
-        with any perturbation. Ten seeds: on a first five-seed run the per-seed
+        with any perturbation. Ten seeds: on a five-seed run (seeds 0-4) the per-seed
         steps of distance and mass had standard deviations of about 0.04 for mean
         rises of 0.03 to 0.04 (0.8 to 2.3 m/s), for which a one-sided 5 % test has
         about 80 % power at n = 8 to 10. ``quick=True`` runs the first seed only.

@@ -15,7 +15,8 @@ With the robot pose ``x = (p, theta)``, ``p = (x, y)``, and the unicycle
           x(t0) = the start pose
           |v +- omega L / 2| / r <= w_max      (both WHEEL rates, not v and omega apart)
           v >= 0                       (unless ``allow_reverse``: Kanayama needs v_r >= 0)
-          p(t) inside the arena box (optional, interior knots).
+          p(t) inside the arena box (optional, interior knots);
+          wheel and centripetal acceleration bounds (optional, "Acceleration limit").
 
 The regulariser keeps the problem well posed where ``P_D`` is flat (the
 paper's near-zero-gradient case, Sec. VI); its weights are small next to
@@ -100,11 +101,12 @@ closest point outside it ("retargeted").
 
 Acceleration limit
 ------------------
-The unicycle above changes speed instantly. The MuJoCo robot cannot: its
-motors are torque-limited (about 2.8 m/s^2, models/diff_drive/README.md), so
-a plan that jumps from rest to a top speed of 2.5 m/s is followed with a lag
-of tens of centimetres (study 1 at 2.3 m/s of excess authority: a mean
-reference gap of 0.6 m, and the robot lost its OI). With
+The unicycle above changes speed and turns as fast as its wheel rates allow.
+The MuJoCo robot cannot: its motors are torque-limited (about 2.8 m/s^2,
+models/diff_drive/README.md; 0.9 s from rest to 2.5 m/s), and a fast tight
+turn lifts a wheel. Both are negligible at ``paper-multi``'s 1 m/s and decisive
+at 2.5 m/s (study 1 at 2.3 m/s of excess authority: without limits, a mean
+reference gap of 0.6 m and the OI lost; docs/studies.md). With
 ``wheel_accel_max_rad_s2 = a`` set, each stage adds two linear rows
 
     -a <= (w_k - w_{k-1}) / h <= a    (both wheels),    w_{-1} = the measured rates,
@@ -126,8 +128,8 @@ within a second, then the OI lost). With
     -a_lat <= v_k omega_k <= a_lat.
 
 Off by default: at ``paper-multi``'s 1 m/s the plans are flown with a
-reference gap of about 2 cm without it, and the published sweeps use the
-kinematic problem.
+reference gap of about 2 cm without them, and the published sweeps use the
+kinematic problem (README, "Design notes", has a 20-seed run with them on).
 
 Multi-start
 -----------
