@@ -291,6 +291,8 @@ def test_paired_steps_need_the_seeds_to_agree():
     assert mixed[0]["t_critical_95"] == pytest.approx(2.919986, rel=1e-6)
     one = S._paired_steps(runs({0.3: [1.0], 0.8: [1.2], 2.3: [1.1]}), [0.3, 0.8, 2.3], "m")
     assert [st["grows"] for st in one] == [True, False] and one[0]["standard_error"] is None
+    flat = S._paired_steps(runs({0.3: [1.0, 2.0], 0.8: [1.0, 2.0]}), [0.3, 0.8], "m")
+    assert not flat[0]["grows"] and flat[0]["t"] is None  # no rise, no spread
 
 
 @pytest.mark.slow

@@ -1103,7 +1103,8 @@ def _paired_steps(seed_runs: Sequence[dict[str, Any]], levels: Sequence[float],
     The same seeds run at every level, so each step is judged on the per-seed
     differences ``d_s = key(b, s) - key(a, s)``: it grows if their mean exceeds
     ``t_{0.95, n-1}`` standard errors (a one-sided paired t-test at 5 %). With one
-    seed there is no spread, and a step grows if ``d > 0``.
+    seed, or differences all equal, there is no spread, and a step grows if its mean
+    difference is positive.
     """
     from scipy.stats import t as student_t
 
@@ -1115,11 +1116,11 @@ def _paired_steps(seed_runs: Sequence[dict[str, Any]], levels: Sequence[float],
         d = np.array([value[(b, s)] - value[(a, s)] for s in seeds], dtype=float)
         n = len(d)
         se = float(d.std(ddof=1) / math.sqrt(n)) if n > 1 else None
-        if se is None:
-            grows, t_stat, t_crit = bool(d[0] > 0), None, None
+        t_crit = float(student_t.ppf(0.95, n - 1)) if n > 1 else None
+        if not se:  # one seed, or identical differences: no spread, the sign decides
+            grows, t_stat = bool(d.mean() > 0), None
         else:
-            t_crit = float(student_t.ppf(0.95, n - 1))
-            t_stat = float(d.mean() / se) if se > 0 else math.copysign(math.inf, d.mean())
+            t_stat = float(d.mean() / se)
             grows = bool(t_stat > t_crit)
         out.append({"from_m_s": a, "to_m_s": b, "mean_difference": float(d.mean()),
                     "standard_error": se, "t": t_stat, "t_critical_95": t_crit,
