@@ -1093,7 +1093,7 @@ def control_authority_study(params: ControlAuthorityParams | None = None, *,
 
 _SEED_RUN_KEYS = ("seed", "excess_authority_m_s", "mean_distance_to_oi_path_m",
                   "prior_mass_swept", "min_distance_to_peak_m", "visits_peak",
-                  "reference_gap_m", "oi_path_crossings")
+                  "planned_realised_gap_m", "reference_gap_m", "oi_path_crossings")
 
 
 def _paired_steps(seed_runs: Sequence[dict[str, Any]], levels: Sequence[float],
