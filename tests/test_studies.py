@@ -295,6 +295,30 @@ def test_paired_steps_need_the_seeds_to_agree():
     assert not flat[0]["grows"] and flat[0]["t"] is None  # no rise, no spread
 
 
+@pytest.fixture(scope="module")
+def authority_doc(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    return S.run_study("control-authority", tmp_path_factory.mktemp("authority"))
+
+
+@pytest.mark.slow
+def test_control_authority_what_holds(authority_doc: dict) -> None:
+    """What study 1 does reproduce (docs/studies.md), so that a regression shows.
+
+    The distance to the OI's path grows at both steps and the mass swept from
+    0.8 to 2.3 m/s (one-sided paired t-tests at 5 %, ``_paired_steps``). And the
+    2.3 m/s robot flies its plans: its controller reference gap stays below
+    0.1 m on every seed (measured 0.013 to 0.030 m; 0.6 m without the path
+    OCP's dynamic limits, when turns lifted a wheel).
+    """
+    doc = authority_doc
+    steps = doc["authority_steps"]
+    assert all(st["grows"] for st in steps["mean_distance_to_oi_path_m"]), steps
+    assert steps["prior_mass_swept"][1]["grows"], steps["prior_mass_swept"]
+    fast = [r for r in doc["seed_runs"] if r["excess_authority_m_s"] == 2.3]
+    assert len(fast) == 10
+    assert max(r["reference_gap_m"] for r in fast) < 0.1, [r["reference_gap_m"] for r in fast]
+
+
 @pytest.mark.slow
 # strict: the runs are seeded and deterministic, so a pass means docs/studies.md is stale.
 @pytest.mark.xfail(strict=True, reason=(
@@ -302,9 +326,9 @@ def test_paired_steps_need_the_seeds_to_agree():
     "runs, seeds 0-9, with the path OCP's dynamic limits): the mean distance to the OI path "
     "grows with authority, the prior mass swept does not grow from 0.3 to 0.8 m/s (0.008 +- "
     "0.011), and the robot visits the peak in 0, 2 and 8 of 10 runs at 0.3 / 0.8 / 2.3 m/s"))
-def test_control_authority_full_claims(tmp_path):
+def test_control_authority_full_claims(authority_doc: dict) -> None:
     """The paper's claims, judged over seeds (one run per level flips with noise)."""
-    doc = S.run_study("control-authority", tmp_path)
+    doc = authority_doc
     assert len(doc["seed_runs"]) == 3 * len(doc["seeds"]) == 30
     steps = {key: [(st["from_m_s"], st["to_m_s"], round(st["mean_difference"], 4),
                     st["seeds_up"], st["grows"]) for st in v]
