@@ -20,7 +20,12 @@ informational figures carry ``"threshold": None, "pass": None`` and do not enter
    pass/fail runs use a robot with a 1.5 m/s top speed (``headroom``); the
    same runs at the default limit are reported as ``saturated_default_limit``,
    informational only.
-5. ``mujoco_warnings``: the MuJoCo warning counters summed over every run, must be 0.
+5. ``wheel_lift``: steady circles at growing centripetal acceleration ``v omega``
+   with a 3 m/s top speed; the chassis' largest tilt once the circle is steady.
+   Informational (plain numbers, no verdict): it says where an inner wheel leaves
+   the floor, the bound ``planner.path_lateral_accel_limit_m_s2`` keeps fast
+   robots under (docs/studies.md, study 1).
+6. ``mujoco_warnings``: the MuJoCo warning counters summed over every run, must be 0.
 
 The thresholds and why they are what they are: ``controllers/README.md``
 and the comments at :data:`THRESHOLDS`.
@@ -146,6 +151,7 @@ class PhysicsRun:
     body_velocities : (K, 2) forward speed m/s and yaw rate rad/s at ``times_s``.
     wheel_commands : (K, 2) left and right wheel-rate commands applied from ``times_s``, rad/s.
     references : (K, 5) reference states at ``times_s`` (zeros when open loop).
+    tilts_deg : (K,) angle between the chassis' up axis and the vertical, degrees.
     warnings : MuJoCo warning counters at the end of the run.
     """
 
@@ -154,6 +160,7 @@ class PhysicsRun:
     body_velocities: np.ndarray
     wheel_commands: np.ndarray
     references: np.ndarray
+    tilts_deg: np.ndarray
     warnings: dict[str, int] = field(default_factory=dict)
 
     @property
@@ -187,16 +194,20 @@ def _run(scenario: Scenario, pose0: np.ndarray, n_ticks: int, control_dt_s: floa
     vels = np.empty((n_ticks, 2))
     wheels = np.empty((n_ticks, 2))
     refs = np.zeros((n_ticks, 5))
+    tilts = np.empty(n_ticks)
+    quat = int(world.robot_qpos_adr[0]) + 3  # the freejoint's (w, x, y, z)
     t0 = world.time_s
     for k in range(n_ticks):
         times[k] = world.time_s - t0
         poses[k] = world.robot_poses()[0]
+        _, qx, qy, _ = world.data.qpos[quat:quat + 4]
+        tilts[k] = math.degrees(math.acos(min(1.0, max(-1.0, 1.0 - 2.0 * (qx * qx + qy * qy)))))
         vels[k] = world.robot_body_velocities()[0]
         wheels[k], refs[k] = command(k, times[k], poses[k], vels[k])
         world.set_wheel_commands(wheels[k].reshape(1, 2))
         world.step(n_sub)
     return PhysicsRun(times_s=times, poses=poses, body_velocities=vels, wheel_commands=wheels,
-                      references=refs, warnings=dict(world.warnings()))
+                      references=refs, tilts_deg=tilts, warnings=dict(world.warnings()))
 
 
 def drive_wheel_commands(scenario: Scenario, pose0: np.ndarray, wheel_commands: np.ndarray,
@@ -359,6 +370,30 @@ def _section_circles(scenario: Scenario, warnings: dict[str, int]) -> dict[str, 
     return {"settle_s": 1.0, "cases": cases}
 
 
+#: Wheel-lift grid: forward speeds, m/s, and centripetal accelerations v omega, m/s^2.
+WHEEL_LIFT_SPEEDS_M_S = (1.0, 2.0, 2.5)
+WHEEL_LIFT_ACCELS_M_S2 = (4.0, 6.0, 8.0)
+
+
+def _section_wheel_lift(base: Scenario, warnings: dict[str, int]) -> dict[str, Any]:
+    scenario = validation_scenario(max_speed_m_s=3.0, base=base)
+    limits = DiffDriveLimits.from_robots_config(scenario.robots)
+    dt = scenario.physics.control_dt_s
+    ramp_s, steady_s, end_s = 1.0, 1.2, 3.0  # commands ramp up over 1 s, then hold
+    n = int(round(end_s / dt))
+    ramp = np.minimum(np.arange(n) * dt / ramp_s, 1.0)[:, None]
+    cases = []
+    for v in WHEEL_LIFT_SPEEDS_M_S:
+        for a in WHEEL_LIFT_ACCELS_M_S2:
+            wheels = unicycle_to_wheels(v, a / v, limits, saturate=False)
+            run = drive_wheel_commands(scenario, np.zeros(3), ramp * wheels)
+            _add_warnings(warnings, run)
+            cases.append({"v_m_s": v, "centripetal_m_s2": a,
+                          "max_tilt_deg": float(run.tilts_deg[run.times_s >= steady_s].max())})
+    return {"max_speed_m_s": scenario.robots.max_speed_m_s, "ramp_s": ramp_s,
+            "tilt_from_s": steady_s, "until_s": end_s, "cases": cases}
+
+
 def _section_straight(scenario: Scenario, warnings: dict[str, int]) -> dict[str, Any]:
     limits = DiffDriveLimits.from_robots_config(scenario.robots)
     dt = scenario.physics.control_dt_s
@@ -505,6 +540,7 @@ def validate_physics(*, base: Scenario | None = None, gains: KanayamaGains | Non
         "straight_line_drift": _section_straight(scenario, warnings),
         "unicycle_vs_physics": _section_divergence(scenario, warnings),
         "tracking_accuracy": _section_tracking(scenario, gains, warnings),
+        "wheel_lift": _section_wheel_lift(base, warnings),
     }
     report["mujoco_warnings"] = {
         **_figure(sum(warnings.values()), THRESHOLDS["mujoco_warnings"], "count"),

@@ -29,7 +29,7 @@ from jet_mj.physics_validation import (  # noqa: E402
 )
 
 SECTIONS = ("constant_command_circles", "straight_line_drift", "unicycle_vs_physics",
-            "tracking_accuracy", "mujoco_warnings")
+            "tracking_accuracy", "wheel_lift", "mujoco_warnings")
 
 
 @pytest.fixture(scope="module")
@@ -135,3 +135,14 @@ def test_fit_circle_exact_and_noisy():
     assert radius == pytest.approx(1.5, abs=1e-12)
     _, radius = fit_circle(xy + rng.normal(scale=0.005, size=xy.shape))
     assert radius == pytest.approx(1.5, abs=5e-3)  # 5 mm noise, 200 points: ~1 mm error
+
+
+def test_wheel_lift_starts_above_the_lateral_limit_study_1_uses(report):
+    """At 4 m/s^2 (study 1's path_lateral_accel_limit_m_s2) no wheel leaves the floor at
+    any speed; at 2.5 m/s, 6 m/s^2 does. Resting on all contacts the chassis tilts by
+    about 0.03 deg (measured), a lifted wheel by degrees."""
+    tilt = {(c["v_m_s"], c["centripetal_m_s2"]): c["max_tilt_deg"]
+            for c in report["wheel_lift"]["cases"]}
+    assert len(tilt) == 9
+    assert all(t < 0.5 for (v, a), t in tilt.items() if a == 4.0), tilt
+    assert tilt[(2.5, 6.0)] > 2.0, tilt

@@ -120,7 +120,8 @@ Turns are the second limit. The wheel-rate bounds ``|v| + |omega| L / 2 <=
 v_max`` allow a centripetal acceleration ``|v omega|`` of up to ``v_max^2 /
 (2 L)`` (at ``v = v_max / 2``): 1.7 m/s^2 at 1 m/s, but 10.4 m/s^2 at
 2.5 m/s. In MuJoCo the inner wheel lifts on steady circles from about 6 m/s^2
-at 2.5 m/s (8 m/s^2 at 1 to 2 m/s), and odometry then integrates a wheel
+at 2.5 m/s (8 m/s^2 at 1 to 2 m/s; ``jet-mj validate-physics``, section
+``wheel_lift``), and odometry then integrates a wheel
 that is not on the floor (study 1 at 2.3 m/s: a 0.5 m localisation error
 within a second, then the OI lost). With
 ``lateral_accel_max_m_s2 = a_lat`` each stage also keeps
@@ -531,6 +532,7 @@ class PathOptimizer:
         knots = [w_sx[5 * k:5 * k + 3] for k in range(n + 1)]
         mids, g, lbg, ubg = [], [], [], []
         reg = 0
+        on = p_sx[self._par_acc] if self._limited else None
         for k in range(n):
             v, om = vw(k)
             # Stage order: the gap, then the stage's path constraint v >= 0.
@@ -547,7 +549,6 @@ class PathOptimizer:
                 g.append(ca.dot(d, d) - b[4])
                 lbg.append(0.0)
                 ubg.append(ca.inf)
-            on = p_sx[self._par_acc] if self._limited else None
             if accel is not None:  # |w_k - w_{k-1}| / h <= a, w_{-1} the measured rates
                 if k == 0:
                     prev = p_sx[self._par_acc + 2:self._par_acc + 4]
