@@ -304,6 +304,10 @@ class PlannerConfig:
     path_lateral_accel_limit_m_s2 : and keeps its centripetal acceleration ``|v omega|``
         below this, m/s^2 (an inner wheel lifts from about 6 m/s^2). 0, the default,
         leaves turns to the wheel-rate bounds, which cap it at 1.7 m/s^2 at 1 m/s.
+    assignment_cost : the cost of JET's assignment edges: ``euclidean`` (the paper: the
+        distance to the OI's expected position at ``t0 + T``) or ``detection`` (-ln of
+        the best achievable detection probability, which accounts for the robot's
+        and the OI's uncertainty; :func:`jet_mj.planning.assignment.assign`).
     """
 
     name: str = "jet"
@@ -315,6 +319,7 @@ class PlannerConfig:
     nbv_lookahead_m: float = 0.0
     path_accel_limit_m_s2: float = 0.0
     path_lateral_accel_limit_m_s2: float = 0.0
+    assignment_cost: str = "euclidean"
 
     def __post_init__(self) -> None:
         if self.name not in PLANNERS:
@@ -338,6 +343,9 @@ class PlannerConfig:
         _non_negative("planner.path_accel_limit_m_s2", self.path_accel_limit_m_s2)
         _non_negative("planner.path_lateral_accel_limit_m_s2",
                       self.path_lateral_accel_limit_m_s2)
+        if self.assignment_cost not in ASSIGNMENT_COSTS:
+            _fail("planner.assignment_cost", self.assignment_cost,
+                  f"choose from {list(ASSIGNMENT_COSTS)}")
 
     @property
     def horizon_steps(self) -> int:
@@ -345,6 +353,7 @@ class PlannerConfig:
         return int(round(self.horizon_s / self.dt_s))
 
 
+ASSIGNMENT_COSTS = ("euclidean", "detection")
 PLANNERS = ("jet", "greedy-nbv", "lawnmower", "explore-then-track", "placeholder")
 
 

@@ -88,14 +88,15 @@ class JetPlanner:
     ----------
     scenario : the resolved scenario.
     greedy : ``True`` runs ``greedy-nbv`` (``T = dt``).
-    params : planner parameters.
+    params : planner parameters; without them, the defaults with the scenario's
+        ``planner.assignment_cost``.
     """
 
     def __init__(self, scenario: Scenario, *, greedy: bool = False,
                  params: JetParams | None = None) -> None:
         self.name = "greedy-nbv" if greedy else "jet"
         self.scenario = scenario
-        self.params = params or JetParams()
+        self.params = params or JetParams(assignment_cost=scenario.planner.assignment_cost)
         pc = scenario.planner
         self.dt_s = pc.dt_s
         self.horizon_s = pc.dt_s if greedy else pc.horizon_s
