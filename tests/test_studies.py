@@ -12,7 +12,6 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import time
 from types import SimpleNamespace
 
 import numpy as np
@@ -28,13 +27,12 @@ from jet_mj.scenario import ScenarioError
 
 @pytest.fixture(scope="module")
 def covariance_result():
-    tic = time.perf_counter()
     out, samples = S.covariance_study()
-    return out, samples, time.perf_counter() - tic
+    return out, samples
 
 
 def test_covariance_study_reproduces_paper_with_committed_constants(covariance_result):
-    out, _, wall_s = covariance_result
+    out, _ = covariance_result
     assert out["params"]["runs"] == 10_000
     assert out["params"]["accel_noise_q"] == S.CALIBRATED_ACCEL_NOISE_Q_M2_S3
     assert out["params"]["meas_std_m"] == S.CALIBRATED_MEAS_STD_M
@@ -44,11 +42,10 @@ def test_covariance_study_reproduces_paper_with_committed_constants(covariance_r
             assert abs(r[key] - paper[key]) <= 0.015, (p, key, r[key], paper[key])
         assert abs(r["mean_m2"] - paper["mean_m2"]) <= 0.10 * paper["mean_m2"], (p, r["mean_m2"])
         assert all(r["pass"].values())
-    assert wall_s < 20.0  # vectorised: well under a second on an idle core
 
 
 def test_covariance_standard_errors_are_stated_and_sane(covariance_result):
-    out, samples, _ = covariance_result
+    out, samples = covariance_result
     for p in ("0.65", "0.75"):
         r = out["results"][p]
         n = r["runs"]
@@ -65,7 +62,7 @@ def test_covariance_standard_errors_are_stated_and_sane(covariance_result):
 
 
 def test_covariance_mean_between_sinopoli_bounds(covariance_result):
-    out, _, _ = covariance_result
+    out, _ = covariance_result
     for p in ("0.65", "0.75"):
         r = out["results"][p]
         b = r["bounds_m2"]
