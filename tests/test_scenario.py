@@ -93,3 +93,14 @@ def test_path_acceleration_limits_reach_the_path_ocp() -> None:
     for key in ("planner.path_accel_limit_m_s2", "planner.path_lateral_accel_limit_m_s2"):
         with pytest.raises(ScenarioError, match=key.replace(".", r"\.")):
             load_scenario("paper-single", [f"{key}=-1"])
+
+
+def test_assignment_cost_reaches_the_planner() -> None:
+    from jet_mj.planning.jet import JetPlanner
+
+    assert JetPlanner(load_scenario("paper-multi")).params.assignment_cost == "euclidean"
+    s = load_scenario("paper-multi", ["planner.assignment_cost=detection"])
+    assert JetPlanner(s).params.assignment_cost == "detection"
+    assert JetPlanner(s, greedy=True).params.assignment_cost == "detection"
+    with pytest.raises(ScenarioError, match=r"planner\.assignment_cost = 'distance'"):
+        load_scenario("paper-multi", ["planner.assignment_cost=distance"])
