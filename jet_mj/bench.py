@@ -45,7 +45,10 @@ with other jobs, so every figure carries the load average seen while it ran.
    {16, 32, 64, 96}, along the robot poses of the recorded episode.
 4. **Episode real-time factor** (``episode``): paper-multi, 60 s, physics,
    sensing, estimation and planning; without recorders, with the Rerun
-   recorder, and with the video recorder.
+   recorder, and with the video recorder; once more with the path OCP's
+   derivative functions interpreted instead of compiled (:mod:`jet_mj.codegen`).
+   Every run's metrics digest is checked against the pre-optimisation run
+   (``episode.results_unchanged``, :data:`REFERENCE_DIGESTS`).
 5. **Monte Carlo scaling** (``montecarlo``): the same runs with 1 and 2
    worker processes.
 
@@ -88,6 +91,14 @@ REQUIRED_KEYS = (
     "episode.realtime_factor",
 )
 NULLABLE_KEYS = ("path_ocp.drake_snopt_median_ms",)
+
+# The issue's rule "no optimisation may alter results": metrics digests of the bench's
+# paper-multi episode (seed 0) by duration, s, from the pre-optimisation code (commit
+# 82ffb31, before the compiled path functions; `jet-mj run paper-multi --duration D`).
+# Every episode the bench runs is checked against them (episode.results_unchanged).
+# Change an entry only with a change that is meant to alter results, and say why in
+# BENCHMARKS.md.
+REFERENCE_DIGESTS: dict[float, str] = {1.0: "469732415e95bb01", 60.0: "08d5bb5606f33471"}
 
 # name -> (description, dotted key, comparison, threshold)
 GOALS: dict[str, tuple[str, str, str, float]] = {
@@ -702,6 +713,7 @@ def _bench_path_ocp(cfg: BenchConfig, rec: _Recording, progress: Callable[[str],
             ok, reason = False, f"DrakePathOCP failed: {type(exc).__name__}: {exc}"
             out.update(drake_available=False, reason=reason)
     ours = PathOptimizer(params, limits, detector)
+    out["codegen"] = ours.codegen  # compiled derivative functions, or why not
     ours_cold = PathOptimizer(params, limits, detector)
     tight = dataclasses.replace(params, tolerance=_TIGHT_TOL, max_iter=1000)
     ours_tight = PathOptimizer(tight, limits, detector)
@@ -1187,7 +1199,7 @@ def _bench_episode(cfg: BenchConfig, progress: Callable[[str], None]) -> dict[st
             raise
         wall = time.perf_counter() - tic
         m = result.metrics
-        row = {"sim_s": m["duration_s"], "wall_s": wall,
+        row = {"sim_s": m["duration_s"], "wall_s": wall, "digest": m.get("digest"),
                "realtime_factor": m["duration_s"] / wall,
                "episode_realtime_factor": m.get("realtime_factor"),
                "planner_ms_p50": m.get("planner_ms_p50"),
@@ -1232,6 +1244,22 @@ def _bench_episode(cfg: BenchConfig, progress: Callable[[str], None]) -> dict[st
                     rerun_error = f"RerunRecorder failed: {type(exc).__name__}: {exc}"
         base = _median_row(plain_rows)
         out.update(base)
+        # The path OCP's derivatives interpreted instead of compiled (jet_mj.codegen): the
+        # speed-up, and the check that compiling changes no result.
+        progress(f"episode: {cfg.episode_s:g} s, interpreted path functions")
+        with _env("JET_MJ_CODEGEN", "0"):
+            interpreted = run(scenario, None, tmp / "interpreted")
+        interpreted["codegen_speedup"] = interpreted["wall_s"] / base["wall_s"]
+        out["interpreted"] = interpreted
+        digests = [r["digest"] for r in plain_rows + rerun_rows]
+        reference = REFERENCE_DIGESTS.get(cfg.episode_s)
+        out["results_unchanged"] = {
+            "reference_digest": reference, "digests": digests,
+            "interpreted_digest": interpreted["digest"],
+            "compiled_equals_interpreted": all(d == interpreted["digest"] for d in digests),
+            "same_as_reference": (None if reference is None
+                                  else all(d == reference for d in digests
+                                           + [interpreted["digest"]]))}
         if rerun_error is None:
             rr_row = _median_row(rerun_rows)
             rr_row["overhead_pct"] = 100.0 * (rr_row["wall_s"] / base["wall_s"] - 1.0)
@@ -1247,6 +1275,20 @@ def _bench_episode(cfg: BenchConfig, progress: Callable[[str], None]) -> dict[st
         progress(f"episode: {cfg.video_s:g} s, video {cfg.video_size[0]}x{cfg.video_size[1]}")
         out["video"] = _video_run(cfg, scenario_for, run, base, tmp)
     return out
+
+
+@contextlib.contextmanager
+def _env(name: str, value: str) -> Iterator[None]:
+    """``os.environ[name] = value`` inside the block, restored after it."""
+    before = os.environ.get(name)
+    os.environ[name] = value
+    try:
+        yield
+    finally:
+        if before is None:
+            os.environ.pop(name, None)
+        else:
+            os.environ[name] = before
 
 
 def _median_row(rows: list[dict[str, Any]]) -> dict[str, Any]:
@@ -1401,7 +1443,9 @@ def format_table(bench: dict[str, Any]) -> str:
     rows.append(("path OCP warm, ours (IPOPT)", _fmt(g("path_ocp.median_ms")),
                  _fmt(g("path_ocp.p95_ms")), _fmt(g("path_ocp.max_ms")),
                  f"{_fmt(g('path_ocp.warm.count'), digits=0)} solves, CPU p50 "
-                 f"{_fmt(g('path_ocp.warm.ours_cpu_median_ms'))} ms"))
+                 f"{_fmt(g('path_ocp.warm.ours_cpu_median_ms'))} ms, functions "
+                 + ("compiled" if g("path_ocp.codegen") in ("compiled", "cached")
+                    else "interpreted")))
     if g("path_ocp.drake_snopt_median_ms") is not None:
         rows.append(("path OCP warm, DRAKE+SNOPT", _fmt(g("path_ocp.drake_snopt_median_ms")),
                      _fmt(g("path_ocp.drake_snopt_p95_ms")), _fmt(g("path_ocp.warm.drake_max_ms")),
@@ -1443,6 +1487,17 @@ def format_table(bench: dict[str, Any]) -> str:
     rows.append(("episode, no recorders", "", "", "",
                  f"{_fmt(ep.get('realtime_factor'), 'x')} real time "
                  f"({_fmt(ep.get('duration_s'), ' s', 0)})"))
+    ip = ep.get("interpreted") or {}
+    if ip:
+        rows.append(("episode, interpreted paths", "", "", "",
+                     f"{_fmt(ip.get('realtime_factor'), 'x')} real time, "
+                     f"{_fmt(ip.get('codegen_speedup'), 'x')} the compiled run's wall time"))
+    same = ep.get("results_unchanged") or {}
+    if same:
+        rows.append(("episode metrics", "", "", "",
+                     f"compiled = interpreted: {_fmt(same.get('compiled_equals_interpreted'))}; "
+                     f"same as the reference digest {same.get('reference_digest')}: "
+                     f"{_fmt(same.get('same_as_reference'))}"))
     rr = ep.get("rerun") or {}
     rows.append(("episode, Rerun", "", "", "",
                  f"{_fmt(rr.get('realtime_factor'), 'x')} real time, overhead "

@@ -216,6 +216,7 @@ import casadi as ca
 import numpy as np
 
 from controllers import DiffDriveLimits, Reference, wrap_angle
+from jet_mj.codegen import compile_functions
 from jet_mj.gaussians import GaussianMixture, det, inv
 from jet_mj.sensing.detector import DetectionModel
 
@@ -629,6 +630,16 @@ class PathOptimizer:
         hess_lag = ca.Function("hess_lag", [w_mx, p_mx, lam_f, lam_g],
                                [lam_f * (hess_chain + reg_hess) + hess_g(w_mx, p_mx, lam_g)])
         nlp = {"x": w_mx, "p": p_mx, "f": f, "g": g_fn(w_mx, p_mx)}
+        # IPOPT's derivatives compiled to C (bit-identical results, jet_mj.codegen). f and
+        # g stay interpreted: nlpsol differentiates them once at set-up, which a compiled
+        # function cannot offer, and they are a small share of a solve.
+        grad_f = ca.Function("path_grad_f", [w_mx, p_mx], grad_f(w_mx, p_mx))
+        jac_g = ca.Function("path_jac_g", [w_mx, p_mx], jac_g(w_mx, p_mx))
+        hess_lag = ca.Function("path_hess_lag", [w_mx, p_mx, lam_f, lam_g],
+                               [hess_lag(w_mx, p_mx, lam_f, lam_g)])
+        compiled, self.codegen = compile_functions([grad_f, jac_g, hess_lag], "path")
+        if compiled is not None:
+            grad_f, jac_g, hess_lag = (compiled[k.name()] for k in (grad_f, jac_g, hess_lag))
         self._j_fn = ca.Function("J_LL", [w_mx, p_mx], [ca.dot(qv, prob)])
         n_fb = 8 * n + 1
         z_fb = ca.MX.sym("z", n_fb, 3)
