@@ -714,6 +714,10 @@ def _bench_path_ocp(cfg: BenchConfig, rec: _Recording, progress: Callable[[str],
             out.update(drake_available=False, reason=reason)
     ours = PathOptimizer(params, limits, detector)
     out["codegen"] = ours.codegen  # compiled derivative functions, or why not
+    with _env("JET_MJ_CODEGEN", "0"):  # the same solves, interpreted: speed-up and identity
+        ours_interp = PathOptimizer(params, limits, detector)
+    interp_ms: list[float] = []
+    interp_same = 0
     ours_cold = PathOptimizer(params, limits, detector)
     tight = dataclasses.replace(params, tolerance=_TIGHT_TOL, max_iter=1000)
     ours_tight = PathOptimizer(tight, limits, detector)
@@ -727,6 +731,7 @@ def _bench_path_ocp(cfg: BenchConfig, rec: _Recording, progress: Callable[[str],
     for c_idx, case in enumerate(cases):
         progress(f"path OCP: sequence {c_idx + 1}/{len(cases)}")
         ours.reset()
+        ours_interp.reset()
         if drake is not None:
             drake.prev = None
         pose = case.start.copy()
@@ -746,6 +751,10 @@ def _bench_path_ocp(cfg: BenchConfig, rec: _Recording, progress: Callable[[str],
                    "ours_ms": ours_ms, "ours_cpu_ms": 1e3 * (time.process_time() - cpu),
                    "ours_status": sol.status, "ours_iter": sol.iterations,
                    "ours_j": sol.objective}
+            tic = time.perf_counter()
+            twin = ours_interp.solve(t0_s=t, dt_out_s=dt, **kw)
+            interp_ms.append(1e3 * (time.perf_counter() - tic))
+            interp_same += int(np.array_equal(twin.reference.states, sol.reference.states))
             if drake is not None:
                 tic, cpu = time.perf_counter(), time.process_time()
                 drake.set_problem(**kw)
@@ -777,6 +786,11 @@ def _bench_path_ocp(cfg: BenchConfig, rec: _Recording, progress: Callable[[str],
             t = round(t + dt, 9)
             k += 1
     out.update(_ocp_summary(rows, drake is not None, checks))
+    ours_ms = [r["ours_ms"] for r in rows if r["kind"] != "cold"]
+    out["interpreted"] = {**_stats_ms(interp_ms), "count": len(interp_ms),
+                          "speedup_median": (float(np.median(interp_ms) / np.median(ours_ms))
+                                             if ours_ms else None),
+                          "identical_plans": interp_same}
     out["accuracy"] = _accuracy_summary(accuracy)
     if drake is not None:
         out["problem"]["snopt_major_optimality_tolerance"] = drake.optimality_tolerance
@@ -1446,6 +1460,12 @@ def format_table(bench: dict[str, Any]) -> str:
                  f"{_fmt(g('path_ocp.warm.ours_cpu_median_ms'))} ms, functions "
                  + ("compiled" if g("path_ocp.codegen") in ("compiled", "cached")
                     else "interpreted")))
+    ip = bench.get("path_ocp", {}).get("interpreted") or {}
+    if ip.get("p50_ms") is not None:
+        rows.append(("path OCP, interpreted", _fmt(ip["p50_ms"]), _fmt(ip["p95_ms"]),
+                     _fmt(ip["max_ms"]),
+                     f"the same solves: compiled {_fmt(ip.get('speedup_median'), 'x')} "
+                     f"faster, identical plans {ip.get('identical_plans')}/{ip.get('count')}"))
     if g("path_ocp.drake_snopt_median_ms") is not None:
         rows.append(("path OCP warm, DRAKE+SNOPT", _fmt(g("path_ocp.drake_snopt_median_ms")),
                      _fmt(g("path_ocp.drake_snopt_p95_ms")), _fmt(g("path_ocp.warm.drake_max_ms")),

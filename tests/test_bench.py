@@ -163,3 +163,6 @@ def test_bench_checks_that_results_are_unchanged(quick: tuple[dict, dict]) -> No
     assert same["compiled_equals_interpreted"] is True
     assert same["same_as_reference"] is True
     assert quick[0]["episode"]["interpreted"]["sim_s"] == quick[0]["episode"]["sim_s"]
+    # And every timed path solve, replayed interpreted, gives the same plan bit for bit.
+    interp = quick[0]["path_ocp"]["interpreted"]
+    assert interp["count"] > 0 and interp["identical_plans"] == interp["count"]
