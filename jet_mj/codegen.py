@@ -1,10 +1,10 @@
 """Compiled CasADi functions: C code generation, a disk cache, and a safe fallback.
 
-The path OCP's derivative functions (``grad_f``, ``jac_g``, ``hess_lag`` and
-the NLP's ``f, g``) are evaluated by CasADi's virtual machines at every IPOPT
-iteration. Generated as C and compiled, the same functions take about a
-quarter less of a warm path solve (BENCHMARKS.md, "Compiled path
-functions").
+The path OCP's derivative functions (``grad_f``, ``jac_g``, ``hess_lag``) are
+evaluated by CasADi's virtual machines at every IPOPT iteration. Generated as
+C and compiled, they cut a warm path solve of a recorded n = 5 episode from
+4.10 to 3.13 ms (median), and a 60 s ``paper-multi`` episode runs 1.21x
+faster (BENCHMARKS.md, seventh-session run).
 
 **The results do not change.** The generated code performs the same IEEE
 double operations in the same order as the virtual machines: it is built
@@ -38,7 +38,7 @@ import casadi as ca
 
 __all__ = ["CFLAGS", "cache_dir", "compile_functions", "enabled"]
 
-#: Optimisation only: no -ffast-math, no -march (see the module notes).
+#: Optimisation only: no -ffast-math, no FMA contraction, no -march (module notes).
 CFLAGS = ("-O2", "-fPIC", "-shared", "-fno-fast-math", "-ffp-contract=off")
 
 
