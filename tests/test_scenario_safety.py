@@ -76,8 +76,9 @@ def test_code_in_free_text_fields_stays_text(payload: str, tmp_path: Path,
     assert not list(tmp_path.rglob("PWNED"))
 
 
-@pytest.mark.parametrize("field", ["sensor.preset", "planner.name", "prior.kind",
-                                   "planner.alpha", "robots.count", "seed", "arena.size_m"])
+@pytest.mark.parametrize("field", ["sensor.preset", "planner.name", "planner.assignment_cost",
+                                   "prior.kind", "planner.alpha", "robots.count", "seed",
+                                   "arena.size_m"])
 @pytest.mark.parametrize("payload", PAYLOADS[:2])
 def test_code_in_other_fields_is_a_clean_error(field: str, payload: str, tmp_path: Path,
                                                monkeypatch: pytest.MonkeyPatch) -> None:
@@ -114,7 +115,7 @@ def _string_fields(cls: type, prefix: str = "") -> list[str]:
 # name a file: give it containment (no escape from models_dir() or the
 # scenario's folder, symlinks resolved) and a test before adding it here.
 FREE_TEXT = {"name", "description"}
-CHOICES = {"sensor.preset", "planner.name", "prior.kind",
+CHOICES = {"sensor.preset", "planner.name", "planner.assignment_cost", "prior.kind",
            "faults[].kind", "faults[].mode", "faults[].channel", "faults[].solver"}
 
 
@@ -125,7 +126,8 @@ def test_no_scenario_field_can_name_a_file() -> None:
                    for f in dataclasses.fields(Scenario))
 
 
-@pytest.mark.parametrize("field", ["sensor.preset", "planner.name", "prior.kind"])
+@pytest.mark.parametrize("field", ["sensor.preset", "planner.name", "planner.assignment_cost",
+                                   "prior.kind"])
 def test_enumerated_strings_refuse_a_path(field: str) -> None:
     section, key = field.split(".")
     with pytest.raises(ScenarioError, match=field.replace(".", r"\.")):
