@@ -156,7 +156,11 @@ per point (SX): with Simpson weights ``q_i`` and ``J_i = dz_i/dw``,
 
 passed to IPOPT as ``grad_f`` and ``hess_lag``. On the benchmark below that
 took one Hessian evaluation from 1.2 ms (AD of the expanded sum, SX) to
-0.07 ms.
+0.07 ms. ``grad_f``, ``jac_g`` and ``hess_lag`` are then compiled to C
+(:mod:`jet_mj.codegen`; the same operations in the same order, so the
+solutions are bit-identical, ``PathOptimizer.codegen`` says whether it
+happened): a warm solve of a recorded episode's problems goes from 4.10 to
+3.13 ms.
 
 Pruning
 -------
