@@ -474,6 +474,12 @@ class PathOptimizer:
     limits : the robot's wheel geometry and wheel-rate limit.
     detector : the detection model shared with the camera (eq. GM_Sensor).
 
+    Attributes
+    ----------
+    stats : solve, warm-start and fallback counters (:class:`PathStats`).
+    codegen : ``"compiled"`` or ``"cached"`` when IPOPT's derivative functions run
+        as compiled C, otherwise why not (:func:`jet_mj.codegen.compile_functions`).
+
     Notes
     -----
     Keeps the last usable (``"solved"`` or ``"relaxed"``) solution, primal and dual,
