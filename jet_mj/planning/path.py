@@ -620,7 +620,7 @@ class PathOptimizer:
         lam_g_sx = ca.SX.sym("lam_g", self._ng)
         hess_g = ca.Function("hess_g", [w_sx, p_sx, lam_g_sx],
                              [ca.triu(ca.hessian(ca.dot(lam_g_sx, g_sx), w_sx)[0])])
-        jac_g = ca.Function("jac_g", [w_sx, p_sx], [g_sx, ca.jacobian(g_sx, w_sx)])
+        jac_g = ca.Function("path_jac_g", [w_sx, p_sx], [g_sx, ca.jacobian(g_sx, w_sx)])
         g_fn = ca.Function("g", [w_sx, p_sx], [g_sx])
         pts_fn = ca.Function("points", [w_sx, p_sx], [pts_sx])
 
@@ -636,17 +636,13 @@ class PathOptimizer:
         gb_mx = -ca.vec((grad_z * ca.repmat(qv, 1, nd)).T)
         hb_mx = -ca.vec((hess_z * ca.repmat(qv, 1, nh)).T)
         grad_chain, hess_chain = chain(w_mx, p_mx, gb_mx, hb_mx)
-        grad_f = ca.Function("grad_f", [w_mx, p_mx], [f, grad_chain + reg_grad])
-        hess_lag = ca.Function("hess_lag", [w_mx, p_mx, lam_f, lam_g],
+        grad_f = ca.Function("path_grad_f", [w_mx, p_mx], [f, grad_chain + reg_grad])
+        hess_lag = ca.Function("path_hess_lag", [w_mx, p_mx, lam_f, lam_g],
                                [lam_f * (hess_chain + reg_hess) + hess_g(w_mx, p_mx, lam_g)])
         nlp = {"x": w_mx, "p": p_mx, "f": f, "g": g_fn(w_mx, p_mx)}
         # IPOPT's derivatives compiled to C (bit-identical results, jet_mj.codegen). f and
         # g stay interpreted: nlpsol differentiates them once at set-up, which a compiled
         # function cannot offer, and they are a small share of a solve.
-        grad_f = ca.Function("path_grad_f", [w_mx, p_mx], grad_f(w_mx, p_mx))
-        jac_g = ca.Function("path_jac_g", [w_mx, p_mx], jac_g(w_mx, p_mx))
-        hess_lag = ca.Function("path_hess_lag", [w_mx, p_mx, lam_f, lam_g],
-                               [hess_lag(w_mx, p_mx, lam_f, lam_g)])
         compiled, self.codegen = compile_functions([grad_f, jac_g, hess_lag], "path")
         if compiled is not None:
             grad_f, jac_g, hess_lag = (compiled[k.name()] for k in (grad_f, jac_g, hess_lag))
