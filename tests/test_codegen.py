@@ -80,9 +80,8 @@ def test_fallbacks_give_a_reason_and_never_raise(cache: Path,
     assert planner.paths[0].codegen.startswith("no C compiler")
 
 
+@needs_cc
 def test_duplicate_names_are_refused(cache: Path) -> None:
-    if codegen._compiler() is None:
-        pytest.skip("no C compiler on PATH")
     with pytest.raises(ValueError, match="distinct"):
         codegen.compile_functions([_square(), _square()], "t")
 
