@@ -36,7 +36,7 @@ from pathlib import Path
 
 import casadi as ca
 
-__all__ = ["CFLAGS", "cache_dir", "compile_functions", "enabled"]
+__all__ = ["CFLAGS", "cache_dir", "compile_functions", "enabled", "settings"]
 
 #: Optimisation only: no -ffast-math, no FMA contraction, no -march (module notes).
 CFLAGS = ("-O2", "-fPIC", "-shared", "-fno-fast-math", "-ffp-contract=off")
@@ -52,6 +52,11 @@ def cache_dir() -> Path:
     """Where compiled libraries are kept (``$JET_MJ_CACHE_DIR`` or ``~/.cache/jet-mj/codegen``)."""
     root = os.environ.get("JET_MJ_CACHE_DIR")
     return Path(root) if root else Path.home() / ".cache" / "jet-mj" / "codegen"
+
+
+def settings() -> tuple[bool, str, str | None, str | None]:
+    """Everything in the environment that decides what :func:`compile_functions` returns."""
+    return enabled(), str(cache_dir()), os.environ.get("CC"), os.environ.get("PATH")
 
 
 def _compiler() -> str | None:

@@ -87,6 +87,7 @@ from jet_mj.planning.assignment import (
     pair_heading,
     rotation_invariant,
 )
+from jet_mj.planning.build_cache import BuildCache, array_key
 from jet_mj.planning.reachability import ReachableDisc
 from jet_mj.scenario import Obstacle, PlannerConfig
 from jet_mj.sensing.detector import DetectionModel, QuadraticConstraint
@@ -313,7 +314,8 @@ class NBVSolution:
         ``fallback-previous``, ``fallback-seed``, ``forced-failure``, ``all-fixed``.
     success : a feasible point was found by the NLP (or nothing was free).
     solve_ms : wall time of the call without building, ms.
-    build_ms : time spent building the NLP in this call (0 when cached), ms.
+    build_ms : time spent getting the NLP in this call, ms: building it, or taking it
+        from the process-wide cache; 0 when this solver already held it.
     n_starts : IPOPT solves run.
     n_terms : GM terms per robot in the NLP after pruning (padded).
     pruned_bound : upper bound on the objective lost by pruning.
@@ -741,6 +743,11 @@ class _Terms:
     top_points: list  # per robot: (m, 2) component means, heaviest first
 
 
+#: Built NBV NLPs by shape and detector, shared by every solver of the process
+#: (:mod:`jet_mj.planning.build_cache`; paper-multi's three shapes hold 29 MB).
+BUILT_NBV_NLPS: BuildCache[_NLP] = BuildCache(size=12)
+
+
 class NBVSolver:
     """Solves NBV problems for one detector; NLPs are cached by shape.
 
@@ -766,8 +773,12 @@ class NBVSolver:
         if key in self._cache:
             return self._cache[key], 0.0
         t = time.perf_counter()
-        nlp = _NLP(n, k, n_obs, self.detector, self.invariant, self.params.obstacle_power,
-                   self.params.max_iter)
+        det_ = self.detector
+        shared = (key, array_key(det_.weights, det_.offsets, det_.covs), self.invariant,
+                  self.params.obstacle_power, self.params.max_iter)
+        nlp = BUILT_NBV_NLPS.get(shared, lambda: _NLP(
+            n, k, n_obs, det_, self.invariant, self.params.obstacle_power,
+            self.params.max_iter))
         self._cache[key] = nlp
         return nlp, 1e3 * (time.perf_counter() - t)
 

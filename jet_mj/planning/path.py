@@ -220,8 +220,9 @@ import casadi as ca
 import numpy as np
 
 from controllers import DiffDriveLimits, Reference, wrap_angle
-from jet_mj.codegen import compile_functions
+from jet_mj.codegen import compile_functions, settings
 from jet_mj.gaussians import GaussianMixture, det, inv
+from jet_mj.planning.build_cache import BuildCache, array_key
 from jet_mj.sensing.detector import DetectionModel
 
 __all__ = ["PathOptimizer", "PathParams", "PathSolution", "PathStats"]
@@ -465,8 +466,13 @@ def _sample_plan(plan: _Plan, times_s: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------------
 
 
+#: Built path NLPs by (params, limits, detector, codegen settings), shared by every
+#: robot and every later episode of the process (:mod:`jet_mj.planning.build_cache`).
+BUILT_PATH_NLPS: BuildCache[dict[str, object]] = BuildCache(size=8)
+
+
 class PathOptimizer:
-    """Per-robot solver of eq. Objective_LowLevel; the NLP is built once in ``__init__``.
+    """Per-robot solver of eq. Objective_LowLevel; the NLP is built once per process.
 
     Parameters
     ----------
@@ -484,7 +490,9 @@ class PathOptimizer:
     -----
     Keeps the last usable (``"solved"`` or ``"relaxed"``) solution, primal and dual,
     for warm starts and the ``fallback_previous`` path: use one instance per robot.
-    Not thread-safe (one CasADi solver memory per instance).
+    The built NLP (solvers, derivative functions, bounds) is shared with every
+    optimiser of the same parameters, limits and detector (:data:`BUILT_PATH_NLPS`),
+    so optimisers are not thread-safe even as distinct instances.
     """
 
     def __init__(self, params: PathParams, limits: DiffDriveLimits,
@@ -509,12 +517,19 @@ class PathOptimizer:
         self._zeta = zeta
         self._s_o = s_o
         self._det_o = det(s_o)
-        self._build()
+        key = (params, limits, array_key(zeta, detector.offsets, s_o), detector.range_m,
+               detector.fov_rad, settings())
+        self.__dict__.update(BUILT_PATH_NLPS.get(key, self._build))
 
     # -- NLP construction (once) -----------------------------------------------
 
-    def _build(self) -> None:
-        """Build the NLP and its derivative functions (see "Derivatives" in the module notes)."""
+    def _build(self) -> dict[str, object]:
+        """Build the NLP and its derivative functions (see "Derivatives" in the module notes).
+
+        Returns the attributes it set, which :data:`BUILT_PATH_NLPS` shares with
+        every later optimiser of the same key (none of them is mutated by a solve).
+        """
+        before = set(vars(self))
         p, lim = self.params, self.limits
         n, k_max, n_s = self._n, p.max_components, self.detector.n_mixands
         r, track = lim.wheel_radius_m, lim.track_width_m
@@ -675,6 +690,11 @@ class PathOptimizer:
         # CasADi converts every NumPy argument to a DM on each call (tens of microseconds
         # each, whatever the size): the constant ones are converted once here.
         self._lbg_dm, self._ubg_dm = ca.DM(self._lbg), ca.DM(self._ubg)
+        built = {k: v for k, v in vars(self).items() if k not in before}
+        for v in built.values():
+            if isinstance(v, np.ndarray):
+                v.flags.writeable = False  # shared between optimisers
+        return built
 
     def _integrand(self, pts: ca.MX, par: ca.MX, m: int, derivatives: int):
         """``P_D`` at ``m`` poses (m, 3) and, if asked, its gradient and Hessian in the pose.
