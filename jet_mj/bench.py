@@ -49,8 +49,9 @@ with other jobs, so every figure carries the load average seen while it ran.
    derivative functions interpreted instead of compiled (:mod:`jet_mj.codegen`).
    Every run's metrics digest is checked against the pre-optimisation run
    (``episode.results_unchanged``, :data:`REFERENCE_DIGESTS`).
-5. **Monte Carlo scaling** (``montecarlo``): the same runs with 1 and 2
-   worker processes.
+5. **Monte Carlo scaling** (``montecarlo``): the same 8 runs of 20 s with 1
+   and 2 worker processes, and the fixed start-up of one spawned worker
+   (imports and the planner's first build), which short runs cannot amortise.
 
 Goals (reported, never asserted): see :data:`GOALS`.
 """
@@ -161,7 +162,7 @@ FULL = BenchConfig(
     cycle_reps={1: 3, 5: 3, 10: 2, 20: 1},
     belief_components=(16, 32, 64, 96), belief_steps=150,
     episode_s=60.0, episode_reps=2, video_s=60.0, video_size=(1280, 720),
-    mc_runs=8, mc_duration_s=5.0, mc_planner="jet")
+    mc_runs=8, mc_duration_s=20.0, mc_planner="jet")
 QUICK = BenchConfig(
     quick=True, ocp_sequences=2, ocp_cold_every=3, ocp_max_steps=6,
     cycle_durations_s={1: 1.0, 5: 1.0, 10: 0.5, 20: 0.3},
@@ -1353,12 +1354,33 @@ def _video_run(cfg: BenchConfig, scenario_for: Callable, run: Callable, base: di
 # ---------------------------------------------------------------------------
 
 
+def _start_worker(scenario: str, planner: str) -> None:
+    """What a Monte Carlo worker does before its first step (run in a spawned process)."""
+    from jet_mj.episode import make_planner
+    from jet_mj.scenario import load_scenario
+
+    make_planner(load_scenario(scenario, [f'planner.name="{planner}"']))
+
+
+def _worker_startup_s(scenario: str, planner: str) -> float:
+    """Wall time to spawn one worker, import the testbed and build its planner, s."""
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import get_context
+
+    tic = time.perf_counter()
+    with ProcessPoolExecutor(1, mp_context=get_context("spawn")) as pool:
+        pool.submit(_start_worker, scenario, planner).result()
+    return time.perf_counter() - tic
+
+
 def _bench_montecarlo(cfg: BenchConfig, progress: Callable[[str], None]) -> dict[str, Any]:
     from jet_mj.experiments.montecarlo import run_montecarlo
 
     out: dict[str, Any] = {"scenario": "paper-multi", "runs": cfg.mc_runs,
                            "planner": cfg.mc_planner, "duration_s": cfg.mc_duration_s,
                            "backend": "process (spawn)"}
+    progress("montecarlo: start-up of one spawned worker")
+    out["worker_startup_s"] = _worker_startup_s("paper-multi", cfg.mc_planner)
     with tempfile.TemporaryDirectory(prefix="jet-mj-bench-mc-") as tmp_s:
         for workers in (1, 2):
             progress(f"montecarlo: {cfg.mc_runs} runs, {workers} worker(s)")
@@ -1532,7 +1554,8 @@ def format_table(bench: dict[str, Any]) -> str:
     mc = bench.get("montecarlo", {})
     rows.append(("Monte Carlo 1 -> 2 workers", "", "", "",
                  f"speedup {_fmt(mc.get('speedup'), 'x')} on {mc.get('runs')} runs "
-                 f"({mc.get('planner')}, {mc.get('duration_s')} s)"))
+                 f"({mc.get('planner')}, {mc.get('duration_s')} s); one worker's start-up "
+                 f"{_fmt(mc.get('worker_startup_s'), ' s')}"))
     widths = [max(len(r[i]) for r in rows) for i in range(4)]
     for r in rows:
         lines.append("  ".join(r[i].ljust(widths[i]) if i == 0 else r[i].rjust(widths[i])

@@ -86,6 +86,7 @@ def test_quick_bench_covers_every_part(quick: tuple[dict, dict]) -> None:
     if _finite(ep["rerun"]["realtime_factor"]):
         assert _finite(ep["rerun"]["overhead_pct"])
     assert _finite(bench["montecarlo"]["speedup"])
+    assert bench["montecarlo"]["worker_startup_s"] > 0
     assert bench["montecarlo"]["workers1"]["errors"] == 0
     assert bench["montecarlo"]["workers2"]["errors"] == 0
 
