@@ -115,6 +115,8 @@ GOALS: dict[str, tuple[str, str, str, float]] = {
                     "episode.realtime_factor", ">=", 5.0),
     "episode_rtf_rerun": ("episode >= 3x real time with Rerun",
                           "episode.rerun.realtime_factor", ">=", 3.0),
+    "montecarlo_scaling": ("Monte Carlo 2 workers >= 1.8x the throughput of 1",
+                           "montecarlo.speedup", ">=", 1.8),
 }
 
 # Pose noise per re-plan in the OCP sequences (as in path.py's benchmark notes).

@@ -1,10 +1,11 @@
 """Compiled CasADi functions: C code generation, a disk cache, and a safe fallback.
 
-The path OCP's derivative functions (``grad_f``, ``jac_g``, ``hess_lag``) are
-evaluated by CasADi's virtual machines at every IPOPT iteration. Generated as
-C and compiled, they cut a warm path solve of a recorded n = 5 episode from
-4.10 to 3.13 ms (median), and a 60 s ``paper-multi`` episode runs 1.21x
-faster (BENCHMARKS.md, seventh-session run).
+The path OCP's functions (``f``, ``g`` and the derivatives ``grad_f``,
+``jac_g``, ``hess_lag``) are evaluated by CasADi's virtual machines at every
+IPOPT iteration. Generated as C and compiled, the derivatives alone cut a
+warm path solve of a recorded n = 5 episode from 4.10 to 3.13 ms (median),
+and a 60 s ``paper-multi`` episode ran 1.21x faster (BENCHMARKS.md,
+seventh-session run); ``f`` and ``g`` add about 3 %.
 
 **The results do not change.** The generated code performs the same IEEE
 double operations in the same order as the virtual machines: it is built

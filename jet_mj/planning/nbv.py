@@ -718,7 +718,9 @@ class _NLP:
         p_all = ca.vertcat(ca.vec(pterm), ca.vec(pdisc), ca.vec(pch), ca.vec(pobs), pglob)
         self.nx = int(x.numel())
         self.ng = len(g)
-        opts = {"print_time": False, "error_on_fail": False,
+        # No lam_p (the multipliers of the parameters): nothing reads them.
+        opts = {"print_time": False, "error_on_fail": False, "calc_lam_p": False,
+                "no_nlp_grad": True,
                 "ipopt": {"print_level": 0, "sb": "yes", "max_iter": max_iter, "tol": 1e-8,
                           "constr_viol_tol": 1e-9, "acceptable_tol": 1e-6,
                           "acceptable_constr_viol_tol": 1e-9, "mu_strategy": "adaptive"}}

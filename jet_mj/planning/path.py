@@ -160,7 +160,12 @@ took one Hessian evaluation from 1.2 ms (AD of the expanded sum, SX) to
 (:mod:`jet_mj.codegen`; the same operations in the same order, so the
 solutions are bit-identical, ``PathOptimizer.codegen`` says whether it
 happened): a warm solve of a recorded episode's problems goes from 4.10 to
-3.13 ms.
+3.13 ms. ``f`` and ``g`` are compiled too, which needs ``no_nlp_grad``
+(nlpsol would otherwise differentiate them at set-up), and the solvers skip
+``lam_p``, the parameters' multipliers, which nothing reads: CasADi
+computed them after every solve from the Lagrangian's gradient in all
+6 n_s K + ... parameters. On 380 replayed warm solves that is 5 % of a
+solve (2.90 -> 2.75 ms median), with identical outputs (eighth session).
 
 Pruning
 -------
@@ -483,8 +488,9 @@ class PathOptimizer:
     Attributes
     ----------
     stats : solve, warm-start and fallback counters (:class:`PathStats`).
-    codegen : ``"compiled"`` or ``"cached"`` when IPOPT's derivative functions run
-        as compiled C, otherwise why not (:func:`jet_mj.codegen.compile_functions`).
+    codegen : ``"compiled"`` or ``"cached"`` when IPOPT's functions (``f``, ``g`` and
+        the derivatives) run as compiled C, otherwise why not
+        (:func:`jet_mj.codegen.compile_functions`).
 
     Notes
     -----
@@ -655,20 +661,27 @@ class PathOptimizer:
         hess_lag = ca.Function("path_hess_lag", [w_mx, p_mx, lam_f, lam_g],
                                [lam_f * (hess_chain + reg_hess) + hess_g(w_mx, p_mx, lam_g)])
         nlp = {"x": w_mx, "p": p_mx, "f": f, "g": g_fn(w_mx, p_mx)}
-        # IPOPT's derivatives compiled to C (bit-identical results, jet_mj.codegen). f and
-        # g stay interpreted: nlpsol differentiates them once at set-up, which a compiled
-        # function cannot offer, and they are a small share of a solve.
-        compiled, self.codegen = compile_functions([grad_f, jac_g, hess_lag], "path")
+        # IPOPT's functions compiled to C (bit-identical results, jet_mj.codegen); nlpsol
+        # never differentiates f and g itself (no_nlp_grad below).
+        f_fn = ca.Function("path_f", [w_mx, p_mx], [f])
+        g_c = ca.Function("path_g", [w_sx, p_sx], [g_sx])
+        compiled, self.codegen = compile_functions([f_fn, g_c, grad_f, jac_g, hess_lag],
+                                                   "path")
         if compiled is not None:
             grad_f, jac_g, hess_lag = (compiled[k.name()] for k in (grad_f, jac_g, hess_lag))
+            nlp = {"x": w_mx, "p": p_mx, "f": compiled["path_f"](w_mx, p_mx),
+                   "g": compiled["path_g"](w_mx, p_mx)}
         self._j_fn = ca.Function("J_LL", [w_mx, p_mx], [ca.dot(qv, prob)])
         n_fb = 8 * n + 1
         z_fb = ca.MX.sym("z", n_fb, 3)
         self._prob_fb = ca.Function("P_D", [z_fb, p_mx],
                                     [self._integrand(z_fb, p_mx, n_fb, derivatives=0)[0]])
         self._n_fb = n_fb
+        # No lam_p: CasADi would evaluate the Lagrangian's gradient in p (6 n_s K + ...
+        # entries) after every solve for a multiplier nothing reads; 5 % of a warm solve.
         common = {"print_time": False, "error_on_fail": False, "grad_f": grad_f,
-                  "jac_g": jac_g, "hess_lag": hess_lag}
+                  "jac_g": jac_g, "hess_lag": hess_lag, "calc_lam_p": False,
+                  "no_nlp_grad": True}
         ipopt = {"print_level": 0, "sb": "yes", "max_iter": p.max_iter,
                  "tol": p.tolerance, "acceptable_tol": 100.0 * p.tolerance,
                  "constr_viol_tol": p.constraint_tolerance_m,
