@@ -7,8 +7,9 @@ after episode rebuilt identical problems every time. The built problems are
 stateless (every warm start and counter lives in the optimiser instance that
 uses them, and IPOPT starts from the arguments of each call), so every robot
 and every later episode of a process can share them. Sharing does not change
-results: the metrics digests of a sequence of episodes in one process are the
-same with and without it (``tests/test_build_cache.py``).
+results: an episode's metrics digest is the same with the cache cold or warm
+(``tests/test_build_cache.py``) and the same as before the cache existed
+(the bench's reference digests, ``tests/test_bench.py``).
 
 Keys must hold everything the build reads, including the environment that
 :mod:`jet_mj.codegen` consults (:func:`jet_mj.codegen.settings`).
