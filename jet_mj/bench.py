@@ -75,6 +75,8 @@ from typing import Any
 
 import numpy as np
 
+from jet_mj.metrics import WALL_STAGES, wall_breakdown  # numpy only: MuJoCo is not loaded yet
+
 __all__ = ["DrakePathOCP", "GOALS", "REQUIRED_KEYS", "drake_status", "format_table",
            "run_bench"]
 
@@ -1220,7 +1222,9 @@ def _bench_episode(cfg: BenchConfig, progress: Callable[[str], None]) -> dict[st
                "realtime_factor": m["duration_s"] / wall,
                "episode_realtime_factor": m.get("realtime_factor"),
                "planner_ms_p50": m.get("planner_ms_p50"),
-               "belief_update_ms_p50": m.get("belief_update_ms_p50")}
+               "belief_update_ms_p50": m.get("belief_update_ms_p50"),
+               "wall_time_s": m.get("wall_time_s"),
+               **{f"wall_{k}_s": m.get(f"wall_{k}_s") for k in WALL_STAGES}}
         if recorder is not None:
             for attr in ("log_time_s", "render_s", "frames"):
                 if hasattr(recorder, attr):
@@ -1530,7 +1534,8 @@ def format_table(bench: dict[str, Any]) -> str:
     ep = bench.get("episode", {})
     rows.append(("episode, no recorders", "", "", "",
                  f"{_fmt(ep.get('realtime_factor'), 'x')} real time "
-                 f"({_fmt(ep.get('duration_s'), ' s', 0)})"))
+                 f"({_fmt(ep.get('duration_s'), ' s', 0)}); "
+                 f"{wall_breakdown(ep) if ep.get('wall_planning_s') is not None else ''}"))
     ip = ep.get("interpreted") or {}
     if ip:
         rows.append(("episode, interpreted paths", "", "", "",

@@ -209,6 +209,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     from jet_mj.atomic_io import write_json_atomic, write_text_atomic
     from jet_mj.episode import run_episode, spawn_rngs
+    from jet_mj.metrics import wall_breakdown
     from jet_mj.record.figures import TrajectoryRecorder
     from jet_mj.scenario import dump_scenario, resolve
 
@@ -285,6 +286,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
           f"({m['realtime_factor']:.1f}x real time), controller RMSE "
           f"{m['controller_rmse_m']:.3f} m")
     print(f"digest {m['digest']}  (metrics without timings)")
+    print(f"wall time: {wall_breakdown(m)}")
     if video is not None:
         info = video.info
         print(f"{out}/video.mp4: {info['frames']} frames {info['width']}x{info['height']} at "

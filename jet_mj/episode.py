@@ -29,7 +29,7 @@ from controllers.collision_guard import CollisionGuard, GuardParams
 from jet_mj.belief.localization import measure_position_fix
 from jet_mj.belief.team_belief import Measurement, TeamBelief, localization_params
 from jet_mj.faults import ActiveFaults, FaultSchedule, world_scenario
-from jet_mj.metrics import SCHEMA_VERSION, EpisodeMetrics, RoleSwitch
+from jet_mj.metrics import SCHEMA_VERSION, WALL_STAGES, EpisodeMetrics, RoleSwitch
 from jet_mj.planning.base import Plan, Planner, PlanningInfo, TrackInfo
 from jet_mj.planning.baselines import SweepPlanner
 from jet_mj.planning.jet import JetPlanner
@@ -246,7 +246,9 @@ def run_episode(
         ref_log[k] = refs_xy
 
     plan = None
-    wall_start = time.perf_counter()
+    clock = time.perf_counter
+    stage = dict.fromkeys(WALL_STAGES[:-1], 0.0)  # wall seconds per stage (metrics)
+    wall_start = clock()
     for k in range(n_steps):
         t_step = round(k * dt, 9)  # 4.8, not 4.800000000000001, in the metrics
         fa = schedule.at(t_step) if schedule is not None else None
@@ -257,7 +259,9 @@ def run_episode(
         truth_xy = world.target_positions()
 
         # Sensing and estimation, at the true state of this instant.
+        tic = clock()
         detections, _ = camera.sense(rng_sense)
+        stage["sensing"] += clock() - tic
         if fa is not None and not fa.sensing.all():  # sensor dropout: those scans are lost
             for d in detections:
                 if not fa.sensing[d.robot]:
@@ -266,6 +270,7 @@ def run_episode(
             detections = [d for d in detections if fa.sensing[d.robot]]
         acc.sensing([d.source for d in detections])
         acc.horizon_step(k, {(d.robot, d.source) for d in detections})
+        tic = clock()
         if belief.fix_due(t_step):
             fixes = np.array([measure_position_fix(xy, loc, rng_loc)
                               for xy in world.robot_poses()[:, :2]])
@@ -283,6 +288,7 @@ def run_episode(
                              schedule.corrupt_detections(fa, corrupt_cov)]
         step = belief.update(t_step, measurements,
                              sensing=None if fa is None else fa.sensing)
+        stage["estimation"] += clock() - tic
         acc.belief(step.untracked_ms, belief.untracked.n_components)
         for event in step.confirmed:
             acc.confirmed(t_step, event.track_id, event.position_mean_m, truth_xy)
@@ -304,8 +310,9 @@ def run_episode(
         previous = plan.assignment if plan is not None else None
         plan = planner.plan(planning_info(belief, t_step, new_track=bool(step.confirmed),
                                           faults=fa))
-        acc.plan(t_step, plan.assignment, 1e3 * (time.perf_counter() - plan_start), plan.stats,
-                 plan.roles)
+        plan_s = time.perf_counter() - plan_start
+        stage["planning"] += plan_s
+        acc.plan(t_step, plan.assignment, 1e3 * plan_s, plan.stats, plan.roles)
         acc.unassigned([t.id for t in confirmed], plan.assignment)
         if fa is not None:
             schedule.count("solver_failure", "forced_failures", int(
@@ -314,18 +321,23 @@ def run_episode(
 
         for c in range(controls_per_step):
             t_ctrl = t_step + c * control_dt
+            tic = clock()
             ref_states = np.stack([ref.sample(t_ctrl) for ref in plan.references])
             err = np.hypot(*(world.robot_poses()[:, :2] - ref_states[:, :2]).T)
+            stage["control"] += clock() - tic
             if c == 0:
                 log(k, ref_states[:, :2])
                 if recorders:
+                    tic = clock()
                     snap = _snapshot(world, belief, plan, detections, err,
                                      fa.labels if fa is not None else ())
                     for rec in recorders:
                         rec.log_step(snap)
+                    stage["recorders"] += clock() - tic
             acc.control_tick(err)
             # The controller acts on what the robot believes about itself, and the guard
             # on where the team believes its members and the tracked OIs are.
+            tic = clock()
             est = belief.robot_poses()
             oi_xy = oi_means[:, :2] + (t_ctrl - t_step) * oi_means[:, 2:]
             vw, slowed = guard.command(est, tracker.command(est, ref_states), oi_xy,
@@ -334,15 +346,24 @@ def run_episode(
             if fa is not None and not fa.motors.all():  # robot failure: the motors stop
                 wheels = np.where(fa.motors[:, None], wheels, 0.0)
             world.set_wheel_commands(wheels)
+            tac = clock()
+            stage["control"] += tac - tic
             world.step(sims_per_control)
+            tic = clock()
+            stage["physics"] += tic - tac
             acc.contacts(slowed, *world.body_contacts(), control_dt)
             measured = world.wheel_speeds() + rng_loc.normal(
                 0.0, loc.wheel_speed_noise_std_rad_s, size=(n, 2))
             if fa is not None:
                 measured = measured + fa.wheel_bias_rad_s  # odometry bias
+            tac = clock()
             belief.predict_odometry(measured, control_dt)
-            for rec in recorders:
-                rec.on_tick(world, world.time_s)
+            tic = clock()
+            stage["estimation"] += tic - tac
+            if recorders:
+                for rec in recorders:
+                    rec.on_tick(world, world.time_s)
+                stage["recorders"] += clock() - tic
         if progress is not None:
             progress(world.time_s)
     final_refs = np.stack([ref.sample(n_steps * dt)[:2] for ref in plan.references]) \
@@ -360,7 +381,8 @@ def run_episode(
                 "n_robots": n, "n_targets": m},
         track_counters=belief.tracks.counters, planner_summary=planner.summary(),
         mujoco_warnings=int(sum(world.warnings().values())), wall_time_s=wall,
-        rejected_measurements=belief.rejected_measurements, faults=faults_report)
+        rejected_measurements=belief.rejected_measurements, faults=faults_report,
+        stage_wall_s=stage)
     return EpisodeResult(scenario=scenario, metrics=metrics, times_s=times,
                          robot_poses=poses_log, estimated_poses=est_log,
                          estimated_covs=est_cov_log,

@@ -34,6 +34,18 @@ class Metric:
     timing: bool = False  # depends on the machine, excluded from determinism checks
 
 
+# The stages of an episode's wall time, in loop order ("other" is the remainder).
+_WALL_STAGE_TEXT = {
+    "sensing": "the simulated cameras (detections and their noise)",
+    "estimation": "the beliefs: position fixes, the belief update (tracks and the untracked "
+                  "mixture) and odometry prediction",
+    "planning": "the planner's steps",
+    "control": "the tracking controllers and the collision guard",
+    "physics": "MuJoCo's steps",
+    "recorders": "the recorders (Rerun, video)",
+    "other": "the rest: OI motion, faults, metrics bookkeeping and logs",
+}
+
 METRICS: tuple[Metric, ...] = (
     Metric(name="schema_version", unit="", description="version of this metric schema"),
     Metric(name="digest", unit="",
@@ -148,11 +160,25 @@ METRICS: tuple[Metric, ...] = (
                        "duration_s, its own fields and its counters (jet_mj.faults)"),
     Metric(name="wall_time_s", unit="s", description="wall-clock time of the episode loop",
            timing=True),
+    *(Metric(name=f"wall_{stage}_s", unit="s", description=f"wall-clock time of the episode "
+             f"loop spent in {what}", timing=True) for stage, what in _WALL_STAGE_TEXT.items()),
     Metric(name="realtime_factor", unit="",
            description="simulated seconds per wall-clock second", timing=True),
 )
 
 METRIC_NAMES = tuple(m.name for m in METRICS)
+
+#: Where an episode's wall time goes (``wall_<stage>_s``); they sum to ``wall_time_s``.
+WALL_STAGES = tuple(_WALL_STAGE_TEXT)
+
+
+def wall_breakdown(values: dict[str, Any]) -> str:
+    """One line: each stage's share of ``wall_time_s``, largest first (e.g. ``planning 73 %``)."""
+    total = values.get("wall_time_s") or 0.0
+    shares = [(values.get(f"wall_{k}_s", 0.0) / total if total > 0 else 0.0, k)
+              for k in WALL_STAGES]
+    return ", ".join(f"{k} {100 * f:.0f} %" for f, k in sorted(shares, reverse=True)
+                     if f >= 0.005)
 
 
 def validate_metrics(values: dict[str, Any]) -> dict[str, Any]:
@@ -172,6 +198,8 @@ TIMING_METRICS = frozenset(m.name for m in METRICS if m.timing)
 """The machine-dependent metrics (wall times, ``*_ms``, ``realtime_factor``)."""
 
 DIGEST_KEY = "digest"
+# Metrics added after files were first written: a metrics.json may lack them.
+_ADDED_LATER = frozenset({DIGEST_KEY, *(f"wall_{k}_s" for k in WALL_STAGES)})
 
 
 def deterministic_part(values: dict[str, Any]) -> dict[str, Any]:
@@ -211,8 +239,9 @@ def load_metrics(path: str | os.PathLike[str]) -> dict[str, Any]:
     Raises :class:`MetricsFileError` for a missing or unreadable file, a file
     that is empty, truncated or not JSON (with the line and column where
     parsing stopped), NaN or infinity, anything but an object, another
-    ``schema_version``, undefined or missing names (only ``digest`` may be
-    absent, in files written before it existed), and a stored ``digest`` that
+    ``schema_version``, undefined or missing names (only ``digest`` and the
+    ``wall_<stage>_s`` timings may be absent, in files written before they
+    existed), and a stored ``digest`` that
     does not match the contents (the file was edited or corrupted).
     """
     p = Path(path)
@@ -246,7 +275,7 @@ def load_metrics(path: str | os.PathLike[str]) -> dict[str, Any]:
     extra = sorted(set(values) - set(METRIC_NAMES))
     if extra:
         raise MetricsFileError(f"{p}: undefined names {extra}")
-    missing = sorted(set(METRIC_NAMES) - set(values) - {DIGEST_KEY})
+    missing = sorted(set(METRIC_NAMES) - set(values) - _ADDED_LATER)
     if missing:
         raise MetricsFileError(f"{p}: missing names {missing}")
     stored = values.get(DIGEST_KEY)
@@ -416,8 +445,15 @@ class EpisodeMetrics:
     def finish(self, *, header: dict[str, Any], track_counters: Any,
                planner_summary: dict[str, float], mujoco_warnings: int,
                wall_time_s: float, rejected_measurements: int = 0,
-               faults: list[dict[str, Any]] | None = None) -> dict[str, Any]:
-        """Every metric, validated against :data:`METRICS`."""
+               faults: list[dict[str, Any]] | None = None,
+               stage_wall_s: dict[str, float] | None = None) -> dict[str, Any]:
+        """Every metric, validated against :data:`METRICS`.
+
+        ``stage_wall_s`` maps the stages of :data:`WALL_STAGES` but ``"other"`` to
+        their wall-clock seconds; ``wall_other_s`` is what the rest leave of
+        ``wall_time_s``.
+        """
+        stage_wall_s = stage_wall_s or {}
         found = [t for t in self.discovery if t is not None]
         duration = header["duration_s"]
         return with_digest({
@@ -471,5 +507,8 @@ class EpisodeMetrics:
             "unassigned_track_seconds": round(self._unassigned_s, 9),
             "faults": list(faults or []),
             "wall_time_s": wall_time_s,
+            **{f"wall_{k}_s": stage_wall_s.get(k, 0.0) for k in WALL_STAGES[:-1]},
+            "wall_other_s": max(wall_time_s - sum(stage_wall_s.get(k, 0.0)
+                                                  for k in WALL_STAGES[:-1]), 0.0),
             "realtime_factor": duration / wall_time_s if wall_time_s > 0 else 0.0,
         })

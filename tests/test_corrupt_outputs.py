@@ -20,7 +20,13 @@ import pytest
 
 from jet_mj.cli import main
 from jet_mj.experiments.montecarlo import read_runs, run_montecarlo, summary_without_timings
-from jet_mj.metrics import MetricsFileError, deterministic_part, load_metrics, metrics_digest
+from jet_mj.metrics import (
+    WALL_STAGES,
+    MetricsFileError,
+    deterministic_part,
+    load_metrics,
+    metrics_digest,
+)
 
 QUICK = ["duration_s=0.5"]
 RUNS = 3
@@ -194,6 +200,16 @@ def test_a_good_metrics_json_loads_and_its_digest_checks(metrics_text: str,
     values = load_metrics(path)
     assert values["digest"] == metrics_digest(values)
     assert load_metrics(path) == json.loads(metrics_text)
+
+
+def test_a_metrics_json_from_before_the_stage_timings_still_loads(metrics_text: str,
+                                                                 tmp_path: Path) -> None:
+    old = {k: v for k, v in json.loads(metrics_text).items()
+           if not (k.startswith("wall_") and k != "wall_time_s")}
+    assert len(old) == len(json.loads(metrics_text)) - len(WALL_STAGES)
+    path = tmp_path / "metrics.json"
+    path.write_text(json.dumps(old))
+    assert load_metrics(path) == old  # the digest leaves timings out, so it still matches
 
 
 def test_run_replaces_a_corrupt_metrics_json_in_its_folder(

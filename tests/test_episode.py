@@ -11,7 +11,7 @@ import pytest
 
 from jet_mj.cli import main
 from jet_mj.episode import run_episode
-from jet_mj.metrics import METRIC_NAMES, deterministic_part
+from jet_mj.metrics import METRIC_NAMES, WALL_STAGES, deterministic_part, wall_breakdown
 from jet_mj.scenario import load_scenario, scenario_from_dict
 
 
@@ -26,6 +26,21 @@ def test_same_seed_same_trajectories_and_metrics() -> None:
     assert np.array_equal(a.robot_poses, b.robot_poses)
     assert np.array_equal(a.target_states, b.target_states)
     assert deterministic_part(a.metrics) == deterministic_part(b.metrics)
+
+
+def test_wall_time_is_split_into_stages_that_sum_to_it() -> None:
+    m = run_episode(_short("paper-multi", 0, 1.0)).metrics
+    stages = {k: m[f"wall_{k}_s"] for k in WALL_STAGES}
+    assert all(v >= 0.0 for v in stages.values()), stages
+    assert all(stages[k] > 0.0 for k in ("sensing", "estimation", "planning", "control",
+                                         "physics")), stages
+    assert stages["recorders"] == 0.0  # none attached
+    assert sum(stages.values()) == pytest.approx(m["wall_time_s"], rel=1e-9), stages
+    line = wall_breakdown(m)  # "planning 73 %, estimation 13 %, ...", largest first
+    parts = [p.rsplit(" ", 2) for p in line.split(", ")]
+    assert all(name in WALL_STAGES and pct == "%" for name, _, pct in parts), line
+    shares = [int(v) for _, v, _ in parts]
+    assert shares == sorted(shares, reverse=True), line
 
 
 def test_different_seed_different_run() -> None:
