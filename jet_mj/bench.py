@@ -1534,8 +1534,8 @@ def format_table(bench: dict[str, Any]) -> str:
     ep = bench.get("episode", {})
     rows.append(("episode, no recorders", "", "", "",
                  f"{_fmt(ep.get('realtime_factor'), 'x')} real time "
-                 f"({_fmt(ep.get('duration_s'), ' s', 0)}); "
-                 f"{wall_breakdown(ep) if ep.get('wall_planning_s') is not None else ''}"))
+                 f"({_fmt(ep.get('duration_s'), ' s', 0)})"
+                 + (f"; {wall_breakdown(ep)}" if ep.get("wall_planning_s") is not None else "")))
     ip = ep.get("interpreted") or {}
     if ip:
         rows.append(("episode, interpreted paths", "", "", "",
