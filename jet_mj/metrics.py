@@ -508,7 +508,9 @@ class EpisodeMetrics:
             "faults": list(faults or []),
             "wall_time_s": wall_time_s,
             **{f"wall_{k}_s": stage_wall_s.get(k, 0.0) for k in WALL_STAGES[:-1]},
-            "wall_other_s": max(wall_time_s - sum(stage_wall_s.get(k, 0.0)
-                                                  for k in WALL_STAGES[:-1]), 0.0),
+            # Not clamped: the stages are disjoint parts of the loop, so a negative
+            # remainder would be a timing bug for the tests to see.
+            "wall_other_s": wall_time_s - sum(stage_wall_s.get(k, 0.0)
+                                              for k in WALL_STAGES[:-1]),
             "realtime_factor": duration / wall_time_s if wall_time_s > 0 else 0.0,
         })

@@ -31,6 +31,7 @@ def test_same_seed_same_trajectories_and_metrics() -> None:
 def test_wall_time_is_split_into_stages_that_sum_to_it() -> None:
     m = run_episode(_short("paper-multi", 0, 1.0)).metrics
     stages = {k: m[f"wall_{k}_s"] for k in WALL_STAGES}
+    # "other" is the remainder of wall_time_s: non-negative only if the stages are disjoint.
     assert all(v >= 0.0 for v in stages.values()), stages
     assert all(stages[k] > 0.0 for k in ("sensing", "estimation", "planning", "control",
                                          "physics")), stages
