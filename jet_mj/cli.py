@@ -319,15 +319,17 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
     planners = args.planners or [load_scenario(args.scenario, overrides).planner.name]
     out = _writable_out(args.out)
     bar = None
-    if not args.quiet:
-        from tqdm import tqdm
 
-        bar = tqdm(unit="run", desc="montecarlo", file=sys.stderr)
+    def progress(done: int, total: int) -> None:  # first called once the input is checked
+        nonlocal bar
+        if args.quiet:
+            return
+        if bar is None:
+            from tqdm import tqdm
 
-    def progress(done: int, total: int) -> None:
-        if bar is not None:
-            bar.total = total
-            bar.update(done - bar.n)
+            bar = tqdm(unit="run", desc="montecarlo", file=sys.stderr, total=total)
+        bar.total = total
+        bar.update(done - bar.n)
 
     try:
         summary = run_montecarlo(args.scenario, runs=args.runs, planners=planners, out_dir=out,
