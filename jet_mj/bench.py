@@ -75,7 +75,12 @@ from typing import Any
 
 import numpy as np
 
-from jet_mj.metrics import WALL_STAGES, wall_breakdown  # numpy only: MuJoCo is not loaded yet
+from jet_mj.metrics import (  # numpy only: MuJoCo is not loaded yet
+    PATH_HEALTH_METRICS,
+    WALL_STAGES,
+    metrics_digest,
+    wall_breakdown,
+)
 
 __all__ = ["DrakePathOCP", "GOALS", "REQUIRED_KEYS", "drake_status", "format_table",
            "run_bench"]
@@ -98,7 +103,9 @@ NULLABLE_KEYS = ("path_ocp.drake_snopt_median_ms",)
 # The rule "no optimisation may alter results": metrics digests of the bench's
 # paper-multi episode (seed 0) by duration, s, from the pre-optimisation code (commit
 # 82ffb31, before the compiled path functions; `jet-mj run paper-multi --duration D`).
-# Every episode the bench runs is checked against them (episode.results_unchanged).
+# Every episode the bench runs is checked against them (episode.results_unchanged), over
+# the metrics that code wrote: the path-health counters added since are left out
+# (jet_mj.metrics.PATH_HEALTH_METRICS, metrics_digest(..., without=...)).
 # Change an entry only with a change that is meant to alter results, and say why in
 # BENCHMARKS.md.
 REFERENCE_DIGESTS: dict[float, str] = {1.0: "469732415e95bb01", 60.0: "08d5bb5606f33471"}
@@ -1219,6 +1226,8 @@ def _bench_episode(cfg: BenchConfig, progress: Callable[[str], None]) -> dict[st
         wall = time.perf_counter() - tic
         m = result.metrics
         row = {"sim_s": m["duration_s"], "wall_s": wall, "digest": m.get("digest"),
+               # The digest over the metrics the reference run wrote (REFERENCE_DIGESTS).
+               "reference_view_digest": metrics_digest(m, without=PATH_HEALTH_METRICS),
                "realtime_factor": m["duration_s"] / wall,
                "episode_realtime_factor": m.get("realtime_factor"),
                "planner_ms_p50": m.get("planner_ms_p50"),
@@ -1274,13 +1283,13 @@ def _bench_episode(cfg: BenchConfig, progress: Callable[[str], None]) -> dict[st
         out["interpreted"] = interpreted
         digests = [r["digest"] for r in plain_rows + rerun_rows]
         reference = REFERENCE_DIGESTS.get(cfg.episode_s)
+        views = [r["reference_view_digest"] for r in plain_rows + rerun_rows + [interpreted]]
         out["results_unchanged"] = {
             "reference_digest": reference, "digests": digests,
-            "interpreted_digest": interpreted["digest"],
+            "interpreted_digest": interpreted["digest"], "reference_view_digests": views,
             "compiled_equals_interpreted": all(d == interpreted["digest"] for d in digests),
             "same_as_reference": (None if reference is None
-                                  else all(d == reference for d in digests
-                                           + [interpreted["digest"]]))}
+                                  else all(d == reference for d in views))}
         if rerun_error is None:
             rr_row = _median_row(rerun_rows)
             rr_row["overhead_pct"] = 100.0 * (rr_row["wall_s"] / base["wall_s"] - 1.0)

@@ -12,6 +12,7 @@ import hashlib
 import json
 import math
 import os
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -124,6 +125,16 @@ METRICS: tuple[Metric, ...] = (
     Metric(name="solver_failures", unit="count",
            description="NBV and path solves that failed and fell back"),
     Metric(name="solver_solves", unit="count", description="NBV and path solves attempted"),
+    Metric(name="path_goal_retargets", unit="count",
+           description="path solves whose NBV point was out of reach, so the path ended at the "
+                       "closest reachable point (status retargeted); 0 without a path OCP"),
+    Metric(name="path_keepout_dropped", unit="count",
+           description="path solves re-run without the moving keep-out discs because they made "
+                       "the problem infeasible; 0 without a path OCP"),
+    Metric(name="path_limits_dropped", unit="count",
+           description="path solves re-run without the dynamic (wheel-acceleration and "
+                       "lateral) limits, and the keep-out, because the problem stayed "
+                       "infeasible without the keep-out; 0 without a path OCP"),
     Metric(name="untracked_components_mean", unit="count",
            description="mean number of primary components of the untracked-OI mixture"),
     Metric(name="belief_update_ms_p50", unit="ms",
@@ -198,8 +209,12 @@ TIMING_METRICS = frozenset(m.name for m in METRICS if m.timing)
 """The machine-dependent metrics (wall times, ``*_ms``, ``realtime_factor``)."""
 
 DIGEST_KEY = "digest"
+#: The path OCP's health counters, added in the ninth session (after the bench's
+#: reference digests were taken, ``jet_mj.bench.REFERENCE_DIGESTS``).
+PATH_HEALTH_METRICS = ("path_goal_retargets", "path_keepout_dropped", "path_limits_dropped")
 # Metrics added after files were first written: a metrics.json may lack them.
-_ADDED_LATER = frozenset({DIGEST_KEY, *(f"wall_{k}_s" for k in WALL_STAGES)})
+_ADDED_LATER = frozenset({DIGEST_KEY, *(f"wall_{k}_s" for k in WALL_STAGES),
+                          *PATH_HEALTH_METRICS})
 
 
 def deterministic_part(values: dict[str, Any]) -> dict[str, Any]:
@@ -213,11 +228,16 @@ def canonical_json(values: dict[str, Any]) -> str:
                       ensure_ascii=True)
 
 
-def metrics_digest(values: dict[str, Any]) -> str:
+def metrics_digest(values: dict[str, Any], *, without: Iterable[str] = ()) -> str:
     """First 16 hex digits of the SHA-256 of the metrics without timings (and without
     ``digest`` itself), as :func:`canonical_json`. Two runs with the same digest have
-    bit-identical non-timing metrics."""
-    body = {k: v for k, v in deterministic_part(values).items() if k != DIGEST_KEY}
+    bit-identical non-timing metrics.
+
+    ``without`` leaves further names out: the digest of the metrics an older version
+    wrote, to compare against a digest it recorded.
+    """
+    skip = {DIGEST_KEY, *without}
+    body = {k: v for k, v in deterministic_part(values).items() if k not in skip}
     return hashlib.sha256(canonical_json(body).encode("ascii")).hexdigest()[:16]
 
 
@@ -491,6 +511,9 @@ class EpisodeMetrics:
             "infeasible_pairs": int(planner_summary.get("infeasible_pairs", 0)),
             "solver_failures": int(planner_summary.get("solver_failures", 0)),
             "solver_solves": int(planner_summary.get("solver_solves", 0)),
+            "path_goal_retargets": int(planner_summary.get("goal_retargets", 0)),
+            "path_keepout_dropped": int(planner_summary.get("keepout_dropped", 0)),
+            "path_limits_dropped": int(planner_summary.get("limits_dropped", 0)),
             "untracked_components_mean": (float(np.mean(self._components))
                                           if self._components else 0.0),
             "belief_update_ms_p50": _percentile(self._belief_ms, 50),

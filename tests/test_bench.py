@@ -154,13 +154,15 @@ def test_drake_side_derivatives_match_finite_differences() -> None:
 @pytest.mark.slow
 def test_bench_checks_that_results_are_unchanged(quick: tuple[dict, dict]) -> None:
     # The rule: an optimisation may not alter results. The quick bench's 1 s
-    # episode must repeat the pre-optimisation digest, compiled or interpreted.
+    # episode must repeat the pre-optimisation digest, compiled or interpreted, over the
+    # metrics that existed then (the path-health counters came later).
     from jet_mj.bench import REFERENCE_DIGESTS
 
     same = quick[0]["episode"]["results_unchanged"]
     assert same["reference_digest"] == REFERENCE_DIGESTS[1.0]
-    assert same["digests"] and all(d == same["reference_digest"] for d in same["digests"])
-    assert same["interpreted_digest"] == same["reference_digest"]
+    views = same["reference_view_digests"]
+    assert views and all(d == same["reference_digest"] for d in views)
+    assert same["digests"] and all(d == same["interpreted_digest"] for d in same["digests"])
     assert same["compiled_equals_interpreted"] is True
     assert same["same_as_reference"] is True
     assert quick[0]["episode"]["interpreted"]["sim_s"] == quick[0]["episode"]["sim_s"]

@@ -21,6 +21,7 @@ import pytest
 from jet_mj.cli import main
 from jet_mj.experiments.montecarlo import read_runs, run_montecarlo, summary_without_timings
 from jet_mj.metrics import (
+    PATH_HEALTH_METRICS,
     WALL_STAGES,
     MetricsFileError,
     deterministic_part,
@@ -210,6 +211,22 @@ def test_a_metrics_json_from_before_the_stage_timings_still_loads(metrics_text: 
     path = tmp_path / "metrics.json"
     path.write_text(json.dumps(old))
     assert load_metrics(path) == old  # the digest leaves timings out, so it still matches
+
+
+def test_a_metrics_json_from_before_the_path_counters_loads_and_digests_alike(
+        metrics_text: str, tmp_path: Path) -> None:
+    """Files written before the path-health counters still load, and the digest they
+    recorded is the new file's digest without the counters: the bench compares its
+    episodes against such a digest (``jet_mj.bench.REFERENCE_DIGESTS``)."""
+    new = json.loads(metrics_text)
+    old = {k: v for k, v in new.items() if k not in PATH_HEALTH_METRICS}
+    assert len(old) == len(new) - len(PATH_HEALTH_METRICS)
+    old["digest"] = metrics_digest(old)
+    path = tmp_path / "metrics.json"
+    path.write_text(json.dumps(old))
+    assert load_metrics(path) == old
+    assert metrics_digest(new, without=PATH_HEALTH_METRICS) == old["digest"]
+    assert metrics_digest(new) != old["digest"]
 
 
 def test_run_replaces_a_corrupt_metrics_json_in_its_folder(

@@ -106,6 +106,31 @@ def test_horizon_checks_split_by_the_role_at_t_minus_dt() -> None:
     assert m["horizon_detect_rate_constrained"] == 2 / 4
 
 
+def test_path_health_counters_come_from_the_planners_paths() -> None:
+    """JetPlanner.summary sums its path optimisers' counters, and finish() reports them."""
+    from types import SimpleNamespace
+
+    from jet_mj.metrics import EpisodeMetrics
+    from jet_mj.planning.jet import JetPlanner
+    from jet_mj.scenario import load_scenario
+
+    planner = JetPlanner(load_scenario("paper-multi"))
+    for k, path in enumerate(planner.paths):
+        path.stats.retargeted, path.stats.keepout_dropped, path.stats.limits_dropped = k, 1, k % 2
+    n = len(planner.paths)
+    summary = planner.summary()
+    assert (summary["goal_retargets"], summary["keepout_dropped"], summary["limits_dropped"]) \
+        == (n * (n - 1) / 2, n, n // 2)
+    acc = EpisodeMetrics(n_robots=n, n_targets=1, dt_s=0.1, horizon_s=2.0,
+                         initially_tracked=False)
+    m = acc.finish(header={"schema_version": 1, "scenario": "x", "seed": 0, "planner": "jet",
+                           "duration_s": 1.0, "n_robots": n, "n_targets": 1},
+                   track_counters=SimpleNamespace(gated_out=0, confirmed=0, lost=0),
+                   planner_summary=summary, mujoco_warnings=0, wall_time_s=1.0)
+    assert (m["path_goal_retargets"], m["path_keepout_dropped"], m["path_limits_dropped"]) \
+        == (n * (n - 1) // 2, n, n // 2)
+
+
 def test_greedy_nbv_solves_its_nbv_every_step_without_failures() -> None:
     """greedy-nbv (T = dt) from paper-multi's start, robots 1 m apart.
 

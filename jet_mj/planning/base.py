@@ -126,5 +126,6 @@ class Planner(Protocol):
 
     def summary(self) -> dict[str, float]:
         """Counters over the episode (``solver_solves``, ``solver_failures``,
-        ``hybrid_fallbacks``, ``infeasible_pairs``); missing keys count as 0."""
+        ``hybrid_fallbacks``, ``infeasible_pairs``, ``goal_retargets``, ``keepout_dropped``,
+        ``limits_dropped``); missing keys count as 0."""
         ...

@@ -259,6 +259,8 @@ class JetPlanner:
             "hybrid_fallbacks": float(self._counts["hybrid_fallbacks"]),
             "infeasible_pairs": float(self._counts["infeasible_pairs"]),
             "goal_retargets": float(sum(p.stats.retargeted for p in self.paths)),
+            "keepout_dropped": float(sum(p.stats.keepout_dropped for p in self.paths)),
+            "limits_dropped": float(sum(p.stats.limits_dropped for p in self.paths)),
             "forced_failures": float(self._nbv_forced
                                      + sum(p.stats.forced_failures for p in self.paths)),
         }
