@@ -57,6 +57,44 @@ horizon) and the time beyond 0.7 m stays at 2-11 %. The NBV's reachable
 disc ignores the detour around the OI's body; the paper's point robots
 pass through their OI at no cost.
 
+Ninth session (seed 1 traced; seeds 0 to 4 pooled, 30 s; diagnostic scripts
+outside the project). The mechanism is the same, and two further things hold:
+
+- *Where the NBV puts the goal.* The robot's own non-detections sweep the side
+  of the OI it rides on, so the unswept mass the NBV wants lies across the OI's
+  body. Behind its OI (as from the default start), every goal is 0.45-0.50 m
+  ahead of the OI's predicted position; started 1 m *ahead* of the OI (pose
+  ``(-2.0, 1.5, -0.46)``), its first goals are 0.42-0.47 m *behind* it. Either
+  way each horizon asks for a pass around the body.
+- *Why the pass is not flown.* In the horizon from 12 to 14 s the plans need
+  0.68-0.90 m/s (length over time left) and the robot makes 0.12-0.40 m/s,
+  0.41-0.45 m from its OI (centre to centre): the path hugs the 0.40 m keep-out,
+  where the guard allows no speed towards the body (0.35 m of bodies + its 0.05
+  m clearance). With the guard off the robot touches its OI (0.35 m) and still
+  misses its goal by 0.55-0.82 m at 7 of the 8 traced horizon ends from 12 s.
+- *Reachable goals alone do not give the behaviour.* With the NBV barred from
+  goals ahead of and across the OI (two small obstacles added to the NBV
+  problem in a diagnostic), the robot leads its OI and reaches its goals
+  (0.01-0.10 m short at the horizon end, against 0.56-1.02 m), but it does not
+  use the slack: its plans are 0.24-1.30 m long against 1.8 m, and the pooled
+  figures are 0.45 crossings per horizon and 3.7 % of the time beyond 0.7 m
+  (against 0.12 and 2.5 % unchanged).
+- *Why it does not use the slack: nothing is left within reach.* The untracked
+  density 0.5 m ahead of the OI, on the robot's side, at the horizon starts of
+  8, 12, 16 and 20 s (seed 1, default planner), as a share of the prior's
+  uniform level (0.7 / 144 m^2): 4-6 % on the OI's path, 6-23 % at 1 m to the
+  side, 21-49 % at 1.5 m, 53-97 % at 2 m. The ring sensor (sigma 0.6 m, range
+  1.8 m) has swept a swath some 1.5 m wide on each side of the robot's own
+  track. At 1 m to the *other* side it is 43-49 %: this is why the goals lie
+  across the OI. An excursion to unswept ground, 2 m out and back, needs about
+  3.6 m of path in a 2 s horizon, twice what the planner's 0.9 m/s allows.
+  So at this scenario's speed and sensor, staying near the OI is what the
+  objective asks for, and the test's 10 % beyond 0.7 m is not in reach by
+  planning better; it would take a longer horizon or a shorter-ranged sensor.
+- Two single knobs, also pooled over seeds 0 to 4: guard clearance 0 gives
+  0.35 crossings per horizon and 5.9 % beyond; a keep-out margin of 0.12 m,
+  0.13 and 4.9 %.
+
 The paper's wording itself differs from this test's: Sec. V-A says of Fig.
 SingleRobot that the robot "stays to the left of the true object
 trajectory" (on the prior peak's side), and the "crosses ... approximately
