@@ -309,6 +309,28 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+class _RunBar:
+    """A runs progress bar that appears on the first ``update`` (once the input is checked,
+    so bad input prints only its error line); nothing with ``quiet``."""
+
+    def __init__(self, desc: str, quiet: bool) -> None:
+        self.desc, self.quiet, self.bar = desc, quiet, None
+
+    def update(self, done: int, total: int) -> None:
+        if self.quiet:
+            return
+        if self.bar is None:
+            from tqdm import tqdm
+
+            self.bar = tqdm(unit="run", desc=self.desc, file=sys.stderr, total=total)
+        self.bar.total = total
+        self.bar.update(done - self.bar.n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
 def _cmd_montecarlo(args: argparse.Namespace) -> int:
     from jet_mj.experiments.montecarlo import run_montecarlo
     from jet_mj.scenario import load_scenario
@@ -318,27 +340,15 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
         overrides.append(f"duration_s={args.duration}")
     planners = args.planners or [load_scenario(args.scenario, overrides).planner.name]
     out = _writable_out(args.out)
-    bar = None
-
-    def progress(done: int, total: int) -> None:  # first called once the input is checked
-        nonlocal bar
-        if args.quiet:
-            return
-        if bar is None:
-            from tqdm import tqdm
-
-            bar = tqdm(unit="run", desc="montecarlo", file=sys.stderr, total=total)
-        bar.total = total
-        bar.update(done - bar.n)
+    bar = _RunBar("montecarlo", args.quiet)
 
     try:
         summary = run_montecarlo(args.scenario, runs=args.runs, planners=planners, out_dir=out,
                                  root_seed=args.seed, workers=args.workers,
                                  backend=args.backend, ray_address=args.ray_address,
-                                 overrides=overrides, progress=progress)
+                                 overrides=overrides, progress=bar.update)
     finally:
-        if bar is not None:
-            bar.close()
+        bar.close()
     for planner, row in summary["planners"].items():
         rate = row["horizon_detect_rate"]
         print(f"{planner:20s} runs {row['runs']:4d}  horizon detect "
@@ -355,27 +365,16 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     if args.duration is not None:
         overrides.append(f"duration_s={args.duration}")
     out = _writable_out(args.out)
-    bar = None
-
-    def progress(done: int, total: int) -> None:  # first called once the input is checked
-        nonlocal bar
-        if args.quiet:
-            return
-        if bar is None:
-            from tqdm import tqdm
-
-            bar = tqdm(unit="run", desc="calibrate", file=sys.stderr, total=total)
-        bar.total = total
-        bar.update(done - bar.n)
+    bar = _RunBar("calibrate", args.quiet)
 
     try:
         report = run_calibration(args.scenario, levels=args.levels, runs=args.runs,
                                  out_dir=out, root_seed=args.seed, workers=args.workers,
                                  backend=args.backend, ray_address=args.ray_address,
-                                 planner=args.planner, overrides=overrides, progress=progress)
+                                 planner=args.planner, overrides=overrides,
+                                 progress=bar.update)
     finally:
-        if bar is not None:
-            bar.close()
+        bar.close()
     print(format_table(report))
     print(f"{out}/calibration.json")
     print(f"{out}/calibration.png")
