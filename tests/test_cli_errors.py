@@ -128,3 +128,18 @@ def test_study_and_bench_are_wired(tmp_path: Path, capsys: pytest.CaptureFixture
     capsys.readouterr()
     assert main(["study", "nope", "--out", str(tmp_path / "s")]) == 2
     assert "nope" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("argv", "needle"), [
+    (["montecarlo", "paper-multi", "--runs", "0"], "--runs 0"),
+    (["montecarlo", "paper-multi", "--runs", "2", "--workers", "0"], "--workers 0"),
+    (["calibrate", "paper-multi", "--levels", "0.5", "--runs", "0"], "--runs"),
+], ids=["montecarlo runs", "montecarlo workers", "calibrate runs"])
+def test_sweeps_print_one_line_for_bad_input_not_a_progress_bar(
+        argv: list[str], needle: str, tmp_path: Path,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """Without --quiet: the runs bar starts only once the input is checked."""
+    code = main([*argv, "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err.strip()
+    assert code == 2, err
+    assert len(err.splitlines()) == 1 and needle in err, err
