@@ -126,8 +126,9 @@ METRICS: tuple[Metric, ...] = (
            description="NBV and path solves that failed and fell back"),
     Metric(name="solver_solves", unit="count", description="NBV and path solves attempted"),
     Metric(name="path_goal_retargets", unit="count",
-           description="path solves whose NBV point was out of reach, so the path ended at the "
-                       "closest reachable point (status retargeted); 0 without a path OCP"),
+           description="path solves whose NBV point was out of reach from the robot's pose in "
+                       "the time left, so the path ended at the closest reachable point "
+                       "(status retargeted); 0 without a path OCP"),
     Metric(name="path_keepout_dropped", unit="count",
            description="path solves re-run without the moving keep-out discs because they made "
                        "the problem infeasible; 0 without a path OCP"),
