@@ -86,6 +86,7 @@ __all__ = ["DrakePathOCP", "GOALS", "REQUIRED_KEYS", "drake_status", "format_tab
            "run_bench"]
 
 BENCH_FILE = "bench.json"
+BENCH_FIGURE = "bench"  # -> bench.png and bench.svg (jet_mj.record.figures.plot_bench)
 SCHEMA_VERSION = 1
 
 # Keys (dotted paths) every bench.json has; DRAKE and video ones may be null with a reason.
@@ -1432,7 +1433,10 @@ def _goals(bench: dict[str, Any]) -> dict[str, Any]:
 
 def run_bench(out_dir: Path, *, quick: bool = False,
               progress: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """Run the benchmark and write ``out_dir / bench.json`` atomically.
+    """Run the benchmark; write ``out_dir / bench.json`` and its figure ``bench.png`` / ``.svg``.
+
+    Both are written atomically, the figure after the JSON
+    (:func:`jet_mj.record.figures.plot_bench`).
 
     Parameters
     ----------
@@ -1468,6 +1472,9 @@ def run_bench(out_dir: Path, *, quick: bool = False,
     bench["goals"] = _goals(bench)
     bench = _finite_or_none(bench)
     write_json_atomic(out_dir / BENCH_FILE, bench)
+    from jet_mj.record.figures import plot_bench, save_figure
+
+    save_figure(plot_bench(bench), out_dir / BENCH_FIGURE)
     return bench
 
 

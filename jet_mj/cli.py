@@ -396,6 +396,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
     print(format_table(run_bench(out, quick=args.quick)))
     print(f"{out}/bench.json")
+    print(f"{out}/bench.png")
     return EXIT_OK
 
 

@@ -42,8 +42,10 @@ def quick(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, dict]:
     out = tmp_path_factory.mktemp("bench")
     bench = run_bench(out, quick=True)
     on_disk = json.loads((out / "bench.json").read_text())
-    leftovers = [p.name for p in out.iterdir() if p.name != "bench.json"]
-    assert leftovers == [], f"temporary files left behind: {leftovers}"
+    leftovers = sorted(p.name for p in out.iterdir())
+    assert leftovers == ["bench.json", "bench.png", "bench.svg"], \
+        f"missing outputs or temporary files left behind: {leftovers}"
+    on_disk["_figure"] = (out / "bench.png").read_bytes()[:8], (out / "bench.svg").read_text()
     return bench, on_disk
 
 
@@ -54,7 +56,7 @@ def _finite(v) -> bool:
 @pytest.mark.slow
 def test_quick_bench_has_every_required_key(quick: tuple[dict, dict]) -> None:
     bench, on_disk = quick
-    assert on_disk == bench
+    assert {k: v for k, v in on_disk.items() if k != "_figure"} == bench
     for key in REQUIRED_KEYS:
         value = _get(bench, key)
         if key in NULLABLE_KEYS and value is None:
@@ -67,6 +69,13 @@ def test_quick_bench_has_every_required_key(quick: tuple[dict, dict]) -> None:
     for mod in ("python", "mujoco", "casadi", "numpy"):
         assert bench["versions"][mod], mod
     assert "drake" in bench["versions"]
+
+
+@pytest.mark.slow
+def test_quick_bench_draws_its_figure(quick: tuple[dict, dict]) -> None:
+    png_head, svg = quick[1]["_figure"]
+    assert png_head == b"\x89PNG\r\n\x1a\n"
+    assert svg.startswith("<?xml") and "<svg" in svg  # what it shows: tests/test_figures.py
 
 
 @pytest.mark.slow

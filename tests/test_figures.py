@@ -24,6 +24,7 @@ from jet_mj.record.figures import (
     mean_ci95,
     multi_robot_snapshot,
     multi_robot_snapshot_from_step,
+    plot_bench,
     plot_covariance_distribution,
     plot_monte_carlo,
     plot_multi_robot,
@@ -199,3 +200,40 @@ def test_mean_ci95_and_monte_carlo_figure(tmp_path: Path) -> None:
     fig = plot_monte_carlo(summary, units={"all_discovered_time_s": "s"})
     (png,) = save_figure(fig, tmp_path / "mc", ("png",))
     assert png.exists()
+
+
+def test_bench_figure_shows_each_goal_against_its_threshold(tmp_path: Path) -> None:
+    from jet_mj.bench import GOALS
+
+    bench = {"date": "2026-12-14T00:00:00+00:00", "quick": False,
+             "path_ocp": {"ratio_median": 0.1, "p95_ms": 8.0,
+                          "warm": {"ours_median_ms": 4.6, "ours_p95_ms": 8.0,
+                                   "drake_median_ms": None, "drake_p95_ms": None},
+                          "cold": {"ours_median_ms": 8.6, "ours_p95_ms": 11.8}},
+             "cycle": {"n1": {"p50_ms": 4.0, "p95_ms": 15.0}, "n5": {"p50_ms": 30.0,
+                                                                   "p95_ms": 90.0},
+                       "n20_over_n5": 3.0},
+             "step": {"n5": {"p50_ms": 34.0}},
+             "episode": {"realtime_factor": 2.5, "sim_s": 60.0,
+                         "rerun": {"realtime_factor": 2.4}},
+             "montecarlo": {"speedup": None},
+             "goals": {}}
+    fig = plot_bench(bench)
+    ax_goal, ax_n, ax_ocp, ax_ep = fig.axes
+    assert [t.get_text() for t in ax_goal.get_yticklabels()] == [g[0] for g in GOALS.values()]
+    # One bar per measured goal (Monte Carlo was not), at value / threshold for an upper
+    # bound and threshold / value for a lower one; red where it fails.
+    widths = {round(b.get_y() + b.get_height() / 2): (b.get_width(), b.get_facecolor())
+              for b in ax_goal.patches}
+    rows = {name: k for k, name in enumerate(GOALS)}
+    assert rows["montecarlo_scaling"] not in widths and len(widths) == len(GOALS) - 1
+    assert widths[rows["cycle_n5_p50"]][0] == pytest.approx(30.0 / 15.0)
+    assert widths[rows["episode_rtf"]][0] == pytest.approx(5.0 / 2.5)
+    assert widths[rows["path_ocp_vs_drake"]][0] == pytest.approx(0.1)
+    green, red = widths[rows["path_ocp_vs_drake"]][1], widths[rows["cycle_n5_p50"]][1]
+    assert green[1] > green[0] and red[0] > red[1]
+    # Without DRAKE only our two bars; the episode panel draws the two measured factors.
+    assert len(ax_ocp.patches) == 2
+    assert sorted(round(b.get_height(), 2) for b in ax_ep.patches) == [2.4, 2.5]
+    (png,) = save_figure(fig, tmp_path / "bench", ("png",))
+    assert png.read_bytes().startswith(b"\x89PNG")
