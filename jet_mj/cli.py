@@ -140,7 +140,7 @@ def build_parser() -> argparse.ArgumentParser:
     study.add_argument("--out", required=True, help="output folder")
     study.add_argument("--quick", action="store_true", help="a short version (smoke test)")
 
-    bench = sub.add_parser("bench", help="speed benchmarks -> DIR/bench.json and a table")
+    bench = sub.add_parser("bench", help="speed benchmarks -> DIR/bench.json, bench.png, a table")
     bench.add_argument("--out", required=True, help="output folder")
     bench.add_argument("--quick", action="store_true", help="few repetitions (smoke test)")
 
