@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import time
 import traceback
 from collections.abc import Sequence
 from pathlib import Path
@@ -139,10 +140,12 @@ def build_parser() -> argparse.ArgumentParser:
     study.add_argument("name", choices=("control-authority", "multi", "covariance"))
     study.add_argument("--out", required=True, help="output folder")
     study.add_argument("--quick", action="store_true", help="a short version (smoke test)")
+    study.add_argument("--quiet", action="store_true", help="no progress bar")
 
     bench = sub.add_parser("bench", help="speed benchmarks -> DIR/bench.json, bench.png, a table")
     bench.add_argument("--out", required=True, help="output folder")
     bench.add_argument("--quick", action="store_true", help="few repetitions (smoke test)")
+    bench.add_argument("--quiet", action="store_true", help="no progress lines")
 
     val = sub.add_parser("validate-physics", help="physics-fidelity checks -> DIR/physics.json")
     val.add_argument("--out", required=True, help="output folder")
@@ -313,8 +316,8 @@ class _RunBar:
     """A runs progress bar that appears on the first ``update`` (once the input is checked,
     so bad input prints only its error line); nothing with ``quiet``."""
 
-    def __init__(self, desc: str, quiet: bool) -> None:
-        self.desc, self.quiet, self.bar = desc, quiet, None
+    def __init__(self, desc: str, quiet: bool, unit: str = "run") -> None:
+        self.desc, self.quiet, self.unit, self.bar = desc, quiet, unit, None
 
     def update(self, done: int, total: int) -> None:
         if self.quiet:
@@ -322,7 +325,9 @@ class _RunBar:
         if self.bar is None:
             from tqdm import tqdm
 
-            self.bar = tqdm(unit="run", desc=self.desc, file=sys.stderr, total=total)
+            self.bar = tqdm(unit=self.unit, desc=self.desc, file=sys.stderr, total=total)
+        if done < self.bar.n:  # a new phase of the work counts from 0 again
+            self.bar.reset(total=total)
         self.bar.total = total
         self.bar.update(done - self.bar.n)
 
@@ -385,7 +390,12 @@ def _cmd_study(args: argparse.Namespace) -> int:
     out = _writable_out(args.out)
     from jet_mj.experiments.studies import run_study
 
-    run_study(args.name, out, quick=args.quick)
+    # Units are episodes, or batches of the covariance study's Monte Carlo runs.
+    bar = _RunBar(f"study {args.name}", args.quiet, unit="job")
+    try:
+        run_study(args.name, out, quick=args.quick, progress=bar.update)
+    finally:
+        bar.close()
     print(f"{out}/study.json")
     return EXIT_OK
 
@@ -394,7 +404,14 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     out = _writable_out(args.out)
     from jet_mj.bench import format_table, run_bench
 
-    print(format_table(run_bench(out, quick=args.quick)))
+    tic = time.perf_counter()
+
+    def say(msg: str) -> None:  # the bench's parts take minutes each: say which is running
+        if not args.quiet:
+            m, sec = divmod(int(time.perf_counter() - tic), 60)
+            print(f"jet-mj bench [{m:02d}:{sec:02d}] {msg}", file=sys.stderr, flush=True)
+
+    print(format_table(run_bench(out, quick=args.quick, progress=say)))
     print(f"{out}/bench.json")
     print(f"{out}/bench.png")
     return EXIT_OK

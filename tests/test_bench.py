@@ -40,7 +40,11 @@ def _get(d: dict, dotted: str):
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, dict]:
     out = tmp_path_factory.mktemp("bench")
-    bench = run_bench(out, quick=True)
+    said: list[str] = []
+    bench = run_bench(out, quick=True, progress=said.append)
+    # `jet-mj bench` prints these as it goes: every part says when it starts.
+    for part in ("cycle", "path OCP", "belief", "episode", "montecarlo"):
+        assert any(m.lower().startswith(part.lower()) for m in said), (part, said)
     on_disk = json.loads((out / "bench.json").read_text())
     leftovers = sorted(p.name for p in out.iterdir())
     assert leftovers == ["bench.json", "bench.png", "bench.svg"], \

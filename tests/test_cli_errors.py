@@ -130,6 +130,14 @@ def test_study_and_bench_are_wired(tmp_path: Path, capsys: pytest.CaptureFixture
     assert "nope" in capsys.readouterr().err
 
 
+def test_study_shows_progress_unless_quiet(tmp_path: Path,
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["study", "covariance", "--quick", "--out", str(tmp_path / "a")]) == 0
+    assert "study covariance" in capsys.readouterr().err
+    assert main(["study", "covariance", "--quick", "--quiet", "--out", str(tmp_path / "b")]) == 0
+    assert capsys.readouterr().err == ""
+
+
 @pytest.mark.parametrize(("argv", "needle"), [
     (["montecarlo", "paper-multi", "--runs", "0"], "--runs 0"),
     (["montecarlo", "paper-multi", "--runs", "2", "--workers", "0"], "--workers 0"),
