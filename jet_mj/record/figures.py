@@ -997,7 +997,7 @@ def plot_bench(bench: Mapping[str, Any]) -> Figure:
     for i, (_, key) in enumerate(bars):
         v = get(key)
         if v is not None:
-            ax_ep.bar(i, v, color="C2", width=0.6)
+            ax_ep.bar(i, v, color="0.55", width=0.6)  # neutral: the goal lines judge
             ax_ep.text(i, v, f"{v:.2f}x", ha="center", va="bottom", fontsize=7)
     ax_ep.axhline(GOALS["episode_rtf"][3], color="0.3", ls="--", lw=1, label="goal, no recorders")
     ax_ep.axhline(GOALS["episode_rtf_rerun"][3], color="0.3", ls=":", lw=1,
@@ -1010,7 +1010,7 @@ def plot_bench(bench: Mapping[str, Any]) -> Figure:
     ax_ep.set_title(f"episode real-time factor ({sim:g} s paper-multi)" if sim else
                     "episode real-time factor", fontsize=10)
 
-    when = bench.get("date") or ""
+    when = " ".join(str(bench[k]) for k in ("date", "cpu") if bench.get(k))
     quick = " (quick run: not a benchmark)" if bench.get("quick") else ""
     fig.suptitle(f"jet-mj bench {when}{quick}".strip(), fontsize=11)
     return fig
