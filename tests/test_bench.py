@@ -38,7 +38,8 @@ def _get(d: dict, dotted: str):
 
 
 @pytest.fixture(scope="module")
-def quick(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, dict]:
+def quick(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, dict, tuple[bytes, str]]:
+    """The quick bench's dict, its bench.json, and its figure (PNG head, SVG text)."""
     out = tmp_path_factory.mktemp("bench")
     said: list[str] = []
     bench = run_bench(out, quick=True, progress=said.append)
@@ -49,8 +50,8 @@ def quick(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, dict]:
     leftovers = sorted(p.name for p in out.iterdir())
     assert leftovers == ["bench.json", "bench.png", "bench.svg"], \
         f"missing outputs or temporary files left behind: {leftovers}"
-    on_disk["_figure"] = (out / "bench.png").read_bytes()[:8], (out / "bench.svg").read_text()
-    return bench, on_disk
+    figure = (out / "bench.png").read_bytes()[:8], (out / "bench.svg").read_text()
+    return bench, on_disk, figure
 
 
 def _finite(v) -> bool:
@@ -58,9 +59,9 @@ def _finite(v) -> bool:
 
 
 @pytest.mark.slow
-def test_quick_bench_has_every_required_key(quick: tuple[dict, dict]) -> None:
-    bench, on_disk = quick
-    assert {k: v for k, v in on_disk.items() if k != "_figure"} == bench
+def test_quick_bench_has_every_required_key(quick: tuple) -> None:
+    bench, on_disk, _ = quick
+    assert on_disk == bench
     for key in REQUIRED_KEYS:
         value = _get(bench, key)
         if key in NULLABLE_KEYS and value is None:
@@ -76,15 +77,15 @@ def test_quick_bench_has_every_required_key(quick: tuple[dict, dict]) -> None:
 
 
 @pytest.mark.slow
-def test_quick_bench_draws_its_figure(quick: tuple[dict, dict]) -> None:
-    png_head, svg = quick[1]["_figure"]
+def test_quick_bench_draws_its_figure(quick: tuple) -> None:
+    png_head, svg = quick[2]
     assert png_head == b"\x89PNG\r\n\x1a\n"
     assert svg.startswith("<?xml") and "<svg" in svg  # what it shows: tests/test_figures.py
 
 
 @pytest.mark.slow
-def test_quick_bench_covers_every_part(quick: tuple[dict, dict]) -> None:
-    bench, _ = quick
+def test_quick_bench_covers_every_part(quick: tuple) -> None:
+    bench, *_ = quick
     for n in (1, 5, 10, 20):
         for section in ("cycle", "step"):
             for stat in ("p50_ms", "p95_ms", "max_ms"):
@@ -105,8 +106,8 @@ def test_quick_bench_covers_every_part(quick: tuple[dict, dict]) -> None:
 
 
 @pytest.mark.slow
-def test_goals_are_reported_not_asserted(quick: tuple[dict, dict]) -> None:
-    bench, _ = quick
+def test_goals_are_reported_not_asserted(quick: tuple) -> None:
+    bench, *_ = quick
     assert set(bench["goals"]) == set(GOALS)
     for name, goal in bench["goals"].items():
         assert goal["pass"] in (True, False, None), name
@@ -121,7 +122,7 @@ def test_goals_are_reported_not_asserted(quick: tuple[dict, dict]) -> None:
 
 @pytest.mark.slow
 @needs_drake
-def test_drake_solves_the_same_problem(quick: tuple[dict, dict]) -> None:
+def test_drake_solves_the_same_problem(quick: tuple) -> None:
     po = quick[0]["path_ocp"]
     assert po["drake_available"] is True
     assert _finite(po["drake_snopt_median_ms"])
@@ -165,7 +166,7 @@ def test_drake_side_derivatives_match_finite_differences() -> None:
 
 
 @pytest.mark.slow
-def test_bench_checks_that_results_are_unchanged(quick: tuple[dict, dict]) -> None:
+def test_bench_checks_that_results_are_unchanged(quick: tuple) -> None:
     # The issue's rule: an optimisation may not alter results. The quick bench's 1 s
     # episode must repeat the pre-optimisation digest, compiled or interpreted, over the
     # metrics that existed then (the path-health counters came later).
