@@ -68,7 +68,7 @@ import platform
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -259,10 +259,11 @@ def _environment() -> dict[str, Any]:
     }
 
 
-def _get(d: dict, dotted: str) -> Any:
+def lookup(d: Mapping[str, Any], dotted: str) -> Any:
+    """``d["a"]["b"]`` for ``"a.b"``; ``None`` where a part is missing."""
     cur: Any = d
     for part in dotted.split("."):
-        if not isinstance(cur, dict) or part not in cur:
+        if not isinstance(cur, Mapping) or part not in cur:
             return None
         cur = cur[part]
     return cur
@@ -1146,7 +1147,7 @@ def _bench_cycle(cfg: BenchConfig, progress: Callable[[str], None]
         st.update({"belief_update": _stats_ms(r["update_ms"]),
                    "live_belief_update_p50_ms": _stats_ms(rec.live_update_ms)["p50_ms"]})
         step[f"n{n}"] = st
-    p5, p20 = _get(cycle, "n5.p50_ms"), _get(cycle, "n20.p50_ms")
+    p5, p20 = lookup(cycle, "n5.p50_ms"), lookup(cycle, "n20.p50_ms")
     cycle["n20_over_n5"] = (p20 / p5) if p5 and p20 is not None else None
     cycle["how"] = ("states recorded from a JET episode per n (paper-multi, m = min(3, n) OIs "
                     "tracked from the start) and replayed in order on a pristine planner; "
@@ -1421,7 +1422,7 @@ def _bench_montecarlo(cfg: BenchConfig, progress: Callable[[str], None]) -> dict
 def _goals(bench: dict[str, Any]) -> dict[str, Any]:
     goals = {}
     for name, (desc, key, op, thr) in GOALS.items():
-        value = _get(bench, key)
+        value = lookup(bench, key)
         if value is None:
             passed = None
         else:
@@ -1490,7 +1491,7 @@ def _fmt(v: Any, unit: str = "", digits: int = 2) -> str:
 
 def format_table(bench: dict[str, Any]) -> str:
     """The figures and the goals of a ``bench.json`` as a plain-text table."""
-    g = lambda key: _get(bench, key)  # noqa: E731
+    g = lambda key: lookup(bench, key)  # noqa: E731
     lines = [f"jet-mj bench  {bench.get('date', '')}  {bench.get('cpu', '')} "
              f"({bench.get('cpu_count')} cores)  load {bench.get('load_average_start')} -> "
              f"{bench.get('load_average_end')}" + ("  [quick]" if bench.get("quick") else "")]

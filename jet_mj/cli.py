@@ -326,8 +326,6 @@ class _RunBar:
             from tqdm import tqdm
 
             self.bar = tqdm(unit=self.unit, desc=self.desc, file=sys.stderr, total=total)
-        if done < self.bar.n:  # a new phase of the work counts from 0 again
-            self.bar.reset(total=total)
         self.bar.total = total
         self.bar.update(done - self.bar.n)
 

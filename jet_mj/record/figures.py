@@ -902,15 +902,11 @@ def plot_bench(bench: Mapping[str, Any]) -> Figure:
 
     Missing figures (``None``) are left out, never drawn as zero.
     """
-    from jet_mj.bench import GOALS
+    from jet_mj.bench import GOALS, lookup
 
-    def get(dotted: str) -> Any:
-        d: Any = bench
-        for part in dotted.split("."):
-            if not isinstance(d, Mapping) or part not in d:
-                return None
-            d = d[part]
-        return d if isinstance(d, int | float) and math.isfinite(d) else None
+    def get(dotted: str) -> float | None:
+        v = lookup(bench, dotted)
+        return v if isinstance(v, int | float) and math.isfinite(v) else None
 
     fig = new_figure(11.0, 7.5)
     (ax_goal, ax_n), (ax_ocp, ax_ep) = fig.subplots(2, 2)
@@ -1101,7 +1097,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         import json
 
         src = Path(args.bench_json)
-        stem = args.out if args.out is not None else src.with_name("bench")
+        from jet_mj.bench import BENCH_FIGURE
+
+        stem = args.out if args.out is not None else src.with_name(BENCH_FIGURE)
         for p in save_figure(plot_bench(json.loads(src.read_text())), stem):
             print(p)
     else:
