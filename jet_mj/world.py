@@ -94,6 +94,9 @@ def _quat_yaw(quat: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------------
 
 
+FLOOR_GRID_SPACING_M = 1.0  # rendering only (see _shape_arena)
+
+
 def _shape_arena(arena: mjcf.RootElement, cfg: ArenaConfig) -> None:
     """Move and resize the four walls, the floor and the overhead camera to ``cfg``."""
     hx, hy = cfg.size_m[0] / 2.0, cfg.size_m[1] / 2.0
@@ -109,8 +112,11 @@ def _shape_arena(arena: mjcf.RootElement, cfg: ArenaConfig) -> None:
         for geom_name in (name, f"{name}_visual"):
             geom = arena.find("geom", geom_name)
             geom.pos, geom.size = pos, size
-    # Plane size only sets the rendered extent; its collision is infinite.
-    arena.find("geom", "floor").size = (hx + t + 1.0, hy + t + 1.0, 0.05)
+    # Plane size only sets the rendered extent; its collision is infinite. The
+    # third entry is the rendered grid spacing: at 0.05 m the floor was 80,000 quads,
+    # half of every video frame's time on llvmpipe; at 1 m (one checker square) the
+    # frames are the same pixels under the arena's directional light and headlight.
+    arena.find("geom", "floor").size = (hx + t + 1.0, hy + t + 1.0, FLOOR_GRID_SPACING_M)
     cam = arena.find("camera", "overhead")
     half_fov = math.radians(float(cam.fovy)) / 2.0
     # Vertical fov bounds both axes for any image aspect >= 1.

@@ -101,6 +101,41 @@ def test_robot_camera_with_picture_in_picture(tmp_path: Path, gl: dict[str, str]
     assert len(frames) == 6 and frames[0].shape == (240, 320, 3)
 
 
+def test_coarse_floor_grid_renders_the_same_pixels(gl: dict[str, str]) -> None:
+    """The floor's render grid (``FLOOR_GRID_SPACING_M``) is a speed setting only.
+
+    Under the arena's directional light and headlight a 1 m grid gives the
+    pixels of a 0.05 m one (the MJCF default, 80,000 quads on the arena floor,
+    about half of a frame's time on llvmpipe). A point or spot light would
+    make the grid show; this test is what would say so.
+    """
+    import mujoco
+
+    from jet_mj.world import FLOOR_GRID_SPACING_M, World
+
+    s = short(0.2)
+    n, m = s.robots.count, s.targets.count
+    poses = np.column_stack([np.linspace(-4, 4, n), np.linspace(-3, 3, n), np.linspace(0, 3, n)])
+    oi = np.column_stack([np.linspace(-3, 3, m), np.full(m, 2.0), np.zeros((m, 2))])
+    world = World.from_scenario(s, poses, oi)
+    model = world.model
+    floor = next(i for i in range(model.ngeom) if model.geom_type[i] == mujoco.mjtGeom.mjGEOM_PLANE)
+    assert model.geom_size[floor, 2] == FLOOR_GRID_SPACING_M == 1.0
+    renderer = mujoco.Renderer(model, 240, 320)
+    try:
+        images = {}
+        for spacing in (0.05, FLOOR_GRID_SPACING_M):
+            model.geom_size[floor, 2] = spacing
+            for camera in ("overhead", "robot0/camera"):
+                renderer.update_scene(world.data, camera=camera)
+                images[spacing, camera] = renderer.render().copy()
+    finally:
+        renderer.close()
+    for camera in ("overhead", "robot0/camera"):
+        assert images[0.05, camera].std() > 1.0  # a real image, not a blank buffer
+        np.testing.assert_array_equal(images[0.05, camera], images[FLOOR_GRID_SPACING_M, camera])
+
+
 def test_abort_removes_the_partial_video(tmp_path: Path, gl: dict[str, str]) -> None:
     from jet_mj.record.video import VideoParams, VideoRecorder
 

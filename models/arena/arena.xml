@@ -51,8 +51,10 @@
     <light name="sun" pos="0 0 12" dir="0 0 -1" directional="true" castshadow="false"
            diffuse="0.6 0.6 0.6"/>
     <!-- the floor is one geom, visible (group 0) and colliding: size 0 0 is an
-         infinite plane for collisions; rendering draws half-sizes set by jet_mj.world -->
-    <geom name="floor" type="plane" size="7 7 0.05" material="floor" contype="1"
+         infinite plane for collisions; rendering draws half-sizes set by jet_mj.world.
+         The third size is the rendered grid spacing: 1 m, one checker square (a
+         finer grid costs llvmpipe time and, under a directional light, no pixel) -->
+    <geom name="floor" type="plane" size="7 7 1" material="floor" contype="1"
           conaffinity="1" condim="3" friction="1 0.005 0.0001"/>
 
     <!-- walls: inner faces at x, y = +-6 m; 0.5 m high, 0.1 m thick; the x walls span
