@@ -136,6 +136,58 @@ def test_coarse_floor_grid_renders_the_same_pixels(gl: dict[str, str]) -> None:
         np.testing.assert_array_equal(images[0.05, camera], images[FLOOR_GRID_SPACING_M, camera])
 
 
+@pytest.mark.parametrize("camera", ["overhead", "robot1"])
+def test_render_thread_draws_the_same_frames_as_the_episode_thread(
+        tmp_path: Path, gl: dict[str, str], camera: str) -> None:
+    """The render thread only moves the rasterising; the pixels stay the same.
+
+    Everything a frame shows is copied at its time, so a frame drawn two frames
+    later in another thread is the frame drawn at once. Compared on the composed
+    frames (before encoding), with a picture-in-picture, so both views run.
+    """
+    from jet_mj.record.video import VideoParams, VideoRecorder
+
+    s = short(0.5)
+    frames: dict[bool, list[np.ndarray]] = {}
+    for threaded in (True, False):
+        seen: list[np.ndarray] = []
+        video = VideoRecorder(tmp_path / f"v{threaded}.mp4", s, VideoParams(
+            width=320, height=240, camera=camera, pip_robot=0, progress=False,
+            render_thread=threaded), on_frame=lambda t, f, seen=seen: seen.append(f.copy()))
+        run_episode(s, recorders=[video])
+        video.close()
+        assert video.info["render_thread"] is threaded
+        frames[threaded] = seen
+    assert len(frames[True]) == len(frames[False]) == 15
+    assert np.abs(frames[True][-1].astype(int) - frames[True][0].astype(int)).mean() > 0.05
+    for k, (a, b) in enumerate(zip(frames[True], frames[False], strict=True)):
+        np.testing.assert_array_equal(a, b, err_msg=f"frame {k}")
+
+
+def test_a_failure_in_the_render_thread_stops_the_episode(
+        tmp_path: Path, gl: dict[str, str]) -> None:
+    from jet_mj.record.video import VideoError, VideoParams, VideoRecorder
+
+    s = short(1.0)
+    drawn: list[float] = []
+
+    def fail_at_the_fifth(t: float, frame: np.ndarray) -> None:
+        drawn.append(t)
+        if len(drawn) == 5:
+            raise RuntimeError("disk full")
+
+    video = VideoRecorder(tmp_path / "video.mp4", s, VideoParams(
+        width=320, height=240, progress=False), on_frame=fail_at_the_fifth)
+    with pytest.raises(VideoError, match="rendering failed: RuntimeError: disk full"):
+        try:
+            run_episode(s, recorders=[video])
+        except BaseException:
+            video.abort()
+            raise
+    assert len(drawn) == 5  # nothing is drawn after the failure
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_abort_removes_the_partial_video(tmp_path: Path, gl: dict[str, str]) -> None:
     from jet_mj.record.video import VideoParams, VideoRecorder
 

@@ -13,6 +13,16 @@ shows the untracked-OI belief heat map and a legend of the robots' roles.
 ``camera="robotK"`` renders robot K's own camera instead of the overhead
 view; ``pip_robot`` adds robot K's camera as a picture-in-picture.
 
+The episode's thread only builds each frame's scene (``mjv_updateScene`` and
+the user geoms, a few ms); a render thread rasterises it (``mjr_render``,
+``mjr_readPixels``: MuJoCo releases the GIL there), composes the frame and
+hands it to the encoder, so rendering overlaps the simulation. Two scene
+buffers alternate between the threads, which bounds the lag to two frames.
+Everything the render thread draws is copied at the frame's time, so the
+frames are the same pixels as with ``VideoParams(render_thread=False)``
+(tested). The thread owns its OpenGL context: EGL binds a context to one
+thread.
+
 Speed on a CPU-only machine (Mesa llvmpipe): MSAA costs about 2.5x there, so
 ``multisamples`` defaults to 0. Frames are piped to an ``ffmpeg`` process
 (the one bundled with ``imageio-ffmpeg``), which encodes in parallel. The
@@ -84,6 +94,8 @@ class VideoParams:
     heatmap_cell_m : heat-map cell size, m.
     plan_samples : points per drawn planned path.
     progress : show a tqdm bar of encoded frames on stderr.
+    render_thread : rasterise and compose frames in a background thread
+        (the module docstring); ``False`` does it in the episode's thread.
     """
 
     width: int = 1280
@@ -98,6 +110,7 @@ class VideoParams:
     heatmap_cell_m: float = 0.25
     plan_samples: int = 21
     progress: bool = True
+    render_thread: bool = True
 
     def __post_init__(self) -> None:
         parse_video_size(f"{self.width}x{self.height}")
@@ -336,6 +349,51 @@ def is_software_renderer(gl_renderer: str) -> bool:
     return any(k in name for k in ("llvmpipe", "softpipe", "swiftshader", "swrast"))
 
 
+class _OffscreenView:
+    """An off-screen OpenGL context and framebuffer that rasterises given scenes.
+
+    The scenes are filled elsewhere (``mjv_updateScene`` needs no context), so
+    one view can draw scenes built by another thread. Create, use and close it
+    in one thread. The pixels are those of :class:`mujoco.Renderer`: the same
+    calls, the same vertical flip.
+    """
+
+    def __init__(self, model: mujoco.MjModel, height: int, width: int) -> None:
+        self._context = mujoco.GLContext(width, height)
+        self._context.make_current()
+        self._mjr = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150.value)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, self._mjr)
+        self._rect = mujoco.MjrRect(0, 0, width, height)
+        self.buffer = np.zeros((height, width, 3), dtype=np.uint8)
+
+    def render(self, scene: mujoco.MjvScene) -> np.ndarray:
+        """Rasterise ``scene``; returns :attr:`buffer` (H, W, 3) uint8, top row first."""
+        self._context.make_current()
+        mujoco.mjr_render(self._rect, scene, self._mjr)
+        mujoco.mjr_readPixels(self.buffer, None, self._rect, self._mjr)
+        self.buffer[:] = np.flipud(self.buffer)
+        return self.buffer
+
+    def close(self) -> None:
+        self._context.make_current()
+        self._mjr.free()
+        self._context.free()
+
+
+@dataclass(frozen=True)
+class _FrameJob:
+    """What one frame shows, copied at its time in the episode's thread."""
+
+    t_frame: float
+    t_s: float
+    scenes: tuple[mujoco.MjvScene, mujoco.MjvScene | None]  # main view, picture-in-picture
+    poses: np.ndarray
+    targets_xy: np.ndarray
+    track_means: np.ndarray  # (k, 2)
+    roles: tuple[str, ...]
+    heat: tuple[np.ndarray | None, float, int]  # image, scale maximum, version
+
+
 def _rot2(theta: float) -> np.ndarray:
     c, s = math.cos(theta), math.sin(theta)
     return np.array([c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0])
@@ -350,7 +408,8 @@ class VideoRecorder:
     scenario : the resolved scenario (arena, sensor, duration).
     params : size, camera, encoding.
     on_frame : called with (time s, frame (H, W, 3) uint8) after each frame is
-        composed (e.g. to save a still); the array is reused, copy it to keep it.
+        composed (e.g. to save a still), in the render thread unless
+        ``params.render_thread`` is False; the array is reused, copy it to keep it.
     info_path : where to write the JSON summary (default ``path`` with ``.json``).
     announce : print the GL renderer on stderr when the renderer opens.
     """
@@ -386,14 +445,23 @@ class VideoRecorder:
         self._scene_w = w - self._panel_w
         self._px = max(9, int(round(h / 42)))  # body text size, pixels
         self._frame = np.zeros((h, w, 3), dtype=np.uint8)
-        self._scene_buf = np.zeros((h, self._scene_w, 3), dtype=np.uint8)
         self._text = _Text()
 
-        self._renderer: mujoco.Renderer | None = None
-        self._pip: mujoco.Renderer | None = None
+        self._model: mujoco.MjModel | None = None
+        self._option = mujoco.MjvOption()
+        self._view: _OffscreenView | None = None  # owned by the thread that renders
+        self._pip: _OffscreenView | None = None
         self._encoder: _Encoder | None = None
         self._bar: Any = None
-        self._camera: Any = None
+        self._camera: mujoco.MjvCamera | None = None
+        self._pip_camera: mujoco.MjvCamera | None = None
+        # Scene buffers alternate between the episode's thread (filling) and the render
+        # thread (drawing); the render thread gets jobs, None ends it.
+        self._free_scenes: queue.Queue[tuple[mujoco.MjvScene, mujoco.MjvScene | None]] = \
+            queue.Queue()
+        self._jobs: queue.Queue[_FrameJob | None] = queue.Queue()
+        self._thread: threading.Thread | None = None
+        self._failure: BaseException | None = None  # raised by the render thread
         self._snap: StepSnapshot | None = None
         self._step = 0
         self._heat_img: np.ndarray | None = None
@@ -402,8 +470,10 @@ class VideoRecorder:
         self._panel_key: tuple | None = None
         self._panel_cache: np.ndarray | None = None
         self._map_box: tuple[int, int, int] | None = None  # (x, y, side) of the panel's map
-        self.frames = 0
-        self.render_s = 0.0  # time spent rendering and composing frames, s
+        self._scheduled = 0  # frames handed to the renderer
+        self.frames = 0  # frames composed and sent to the encoder
+        self._prepare_s = 0.0
+        self._compose_s = 0.0
         self.info: dict[str, Any] = {}
 
     # -- set-up -----------------------------------------------------------
@@ -416,19 +486,28 @@ class VideoRecorder:
         model.vis.global_.offwidth = max(model.vis.global_.offwidth, self._scene_w)
         model.vis.global_.offheight = max(model.vis.global_.offheight, p.height)
         model.vis.quality.offsamples = p.multisamples
-        try:
-            self._renderer = mujoco.Renderer(model, p.height, self._scene_w)
-            self.info = {"mujoco_gl": os.environ.get("MUJOCO_GL", ""), **_gl_strings()}
-            if p.pip_robot is not None:
-                self._pip = mujoco.Renderer(model, p.height // 3 // 2 * 2,
-                                            self._scene_w // 3 // 2 * 2)
-        except Exception as exc:
-            raise VideoError(f"cannot create an off-screen OpenGL context "
-                             f"(MUJOCO_GL={os.environ.get('MUJOCO_GL', '')!r}): {exc}") from exc
+        self._model = model
         if p.camera == "overhead":
             self._camera = self._overhead_camera(model)
         else:
-            self._camera = int(world.camera_ids[int(p.camera[5:])])
+            self._camera = _fixed_camera(int(world.camera_ids[int(p.camera[5:])]))
+        if p.pip_robot is not None:
+            self._pip_camera = _fixed_camera(int(world.camera_ids[p.pip_robot]))
+        for _ in range(2):
+            pip_scene = None if p.pip_robot is None else mujoco.MjvScene(model, maxgeom=10000)
+            self._free_scenes.put((mujoco.MjvScene(model, maxgeom=10000), pip_scene))
+        if p.render_thread:
+            ready = threading.Event()
+            self._thread = threading.Thread(target=self._render_loop, args=(model, ready),
+                                            name="jet-mj-video-render", daemon=True)
+            self._thread.start()
+            ready.wait()
+            if self._failure is not None:
+                self._thread.join()
+                self._thread = None
+                raise self._failure
+        else:
+            self._open_gl(model)
         if self._announce:
             print(f"video: {describe_gl(self.info)}", file=sys.stderr)
         self._encoder = _Encoder(self._tmp, p.width, p.height, p.fps, p.crf, p.preset)
@@ -437,6 +516,55 @@ class VideoRecorder:
 
             self._bar = tqdm(total=self.n_frames_expected, unit="frame", desc="video",
                              file=sys.stderr, position=1, leave=False, mininterval=0.5)
+
+    def _open_gl(self, model: mujoco.MjModel) -> None:
+        """Create the off-screen views in the calling thread (which then renders)."""
+        p = self.params
+        try:
+            self._view = _OffscreenView(model, p.height, self._scene_w)
+            self.info = {"mujoco_gl": os.environ.get("MUJOCO_GL", ""), **_gl_strings()}
+            if p.pip_robot is not None:
+                self._pip = _OffscreenView(model, p.height // 3 // 2 * 2,
+                                           self._scene_w // 3 // 2 * 2)
+        except Exception as exc:
+            self._close_gl()
+            raise VideoError(f"cannot create an off-screen OpenGL context "
+                             f"(MUJOCO_GL={os.environ.get('MUJOCO_GL', '')!r}): {exc}") from exc
+
+    def _close_gl(self) -> None:
+        for view in (self._view, self._pip):
+            if view is not None:
+                view.close()
+        self._view = self._pip = None
+
+    def _render_loop(self, model: mujoco.MjModel, ready: threading.Event) -> None:
+        """The render thread: open GL, compose every job until None, close GL."""
+        try:
+            self._open_gl(model)
+        except BaseException as exc:
+            self._failure = exc
+            ready.set()
+            return
+        ready.set()
+        try:
+            while (job := self._jobs.get()) is not None:
+                try:
+                    if self._failure is None:
+                        self._compose(job)
+                except BaseException as exc:
+                    self._failure = exc  # the episode's thread raises it at its next frame
+                finally:
+                    self._free_scenes.put(job.scenes)
+        finally:
+            self._close_gl()
+
+    def _raise_failure(self) -> None:
+        exc = self._failure
+        if exc is None:
+            return
+        if isinstance(exc, VideoError):
+            raise exc
+        raise VideoError(f"rendering failed: {type(exc).__name__}: {exc}") from exc
 
     def _overhead_camera(self, model: mujoco.MjModel) -> mujoco.MjvCamera:
         """A top-down orthographic free camera that fits the walled arena."""
@@ -476,34 +604,75 @@ class VideoRecorder:
 
     def on_tick(self, world: Any, t_s: float) -> None:
         """Render every frame whose time has come (at most one per tick at 30 fps)."""
-        if self._renderer is None:
+        if self._model is None:
             self._open(world)
-        while (self.frames < self.n_frames_expected
-               and t_s + 1e-6 >= (self.frames + 1) / self.params.fps):
-            self._render_frame(world, (self.frames + 1) / self.params.fps)
+        self._raise_failure()
+        while (self._scheduled < self.n_frames_expected
+               and t_s + 1e-6 >= (self._scheduled + 1) / self.params.fps):
+            self._schedule_frame(world, (self._scheduled + 1) / self.params.fps)
 
-    def _render_frame(self, world: Any, t_frame: float) -> None:
+    def _take_scenes(self) -> tuple[mujoco.MjvScene, mujoco.MjvScene | None]:
+        while True:  # back-pressure: wait for the render thread to free a buffer
+            self._raise_failure()
+            try:
+                return self._free_scenes.get(timeout=0.5)
+            except queue.Empty:
+                continue
+
+    def _schedule_frame(self, world: Any, t_frame: float) -> None:
+        """Build the frame's scene and copy what it shows, then render it (or queue it)."""
+        scenes = self._take_scenes()
         t0 = time.perf_counter()
-        r = self._renderer
-        r.update_scene(world.data, camera=self._camera)
+        scene, pip_scene = scenes
+        mujoco.mjv_updateScene(self._model, world.data, self._option, None, self._camera,
+                               mujoco.mjtCatBit.mjCAT_ALL.value, scene)
         if self.params.camera == "overhead":  # the floor hides the sky: skip its pass
-            r.scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0
-        poses = world.robot_poses()
-        self._add_user_geoms(r.scene, poses, world.time_s)
-        r.render(out=self._scene_buf)
+            scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0
+        poses = np.array(world.robot_poses(), dtype=float)
+        self._add_user_geoms(scene, poses, world.time_s)
+        if pip_scene is not None:
+            mujoco.mjv_updateScene(self._model, world.data, self._option, None,
+                                   self._pip_camera, mujoco.mjtCatBit.mjCAT_ALL.value, pip_scene)
+        snap = self._snap
+        tracks = () if snap is None else snap.tracks
+        job = _FrameJob(
+            t_frame=t_frame, t_s=float(world.time_s), scenes=scenes, poses=poses,
+            targets_xy=np.array(world.target_positions(), dtype=float).reshape(-1, 2),
+            track_means=np.array([np.asarray(tr.mean, dtype=float)[:2] for tr in tracks],
+                                 dtype=float).reshape(-1, 2),
+            roles=tuple(snap.roles) if snap is not None else ("",) * self._n,
+            heat=(self._heat_img, self._heat_max, self._heat_version))
+        self._prepare_s += time.perf_counter() - t0
+        self._scheduled += 1
+        if self._thread is not None:
+            self._jobs.put(job)
+        else:
+            try:
+                self._compose(job)
+            finally:
+                self._free_scenes.put(scenes)
+
+    def _compose(self, job: _FrameJob) -> None:
+        """Rasterise the job's scenes, draw the overlays and the panel, encode the frame."""
+        t0 = time.perf_counter()
         frame = self._frame
-        frame[:, :self._scene_w] = self._scene_buf
+        frame[:, :self._scene_w] = self._view.render(job.scenes[0])
         if self._pip is not None:
-            self._draw_pip(world, frame)
-        self._overlay_scene(frame, poses, world.time_s)
-        self._draw_panel(frame, poses, world)
-        self.render_s += time.perf_counter() - t0
+            self._draw_pip(self._pip.render(job.scenes[1]), frame)
+        self._overlay_scene(frame, job.poses, job.t_s)
+        self._draw_panel(frame, job)
+        self._compose_s += time.perf_counter() - t0
         if self._on_frame is not None:
-            self._on_frame(t_frame, frame)
+            self._on_frame(job.t_frame, frame)
         self._encoder.write(frame)
         self.frames += 1
         if self._bar is not None:
             self._bar.update(1)
+
+    @property
+    def render_s(self) -> float:
+        """Time spent building, rendering and composing frames (both threads), s."""
+        return self._prepare_s + self._compose_s
 
     # -- the scene --------------------------------------------------------
 
@@ -600,10 +769,7 @@ class VideoRecorder:
             solid(mujoco.mjtGeom.mjGEOM_SPHERE, (0.06, 0.06, 0.06), (*d.xy_m, 0.06), eye,
                   det_rgba)
 
-    def _draw_pip(self, world: Any, frame: np.ndarray) -> None:
-        pip = self._pip
-        pip.update_scene(world.data, camera=int(world.camera_ids[self.params.pip_robot]))
-        img = pip.render()
+    def _draw_pip(self, img: np.ndarray, frame: np.ndarray) -> None:
         h, w = img.shape[:2]
         y0, x0 = self.params.height - h - 8, self._scene_w - w - 8
         frame[y0 - 2:y0 + h + 2, x0 - 2:x0 + w + 2] = 230
@@ -629,12 +795,12 @@ class VideoRecorder:
 
     # -- the panel --------------------------------------------------------
 
-    def _draw_panel(self, frame: np.ndarray, poses: np.ndarray, world: Any) -> None:
+    def _draw_panel(self, frame: np.ndarray, job: _FrameJob) -> None:
         """Copy the cached panel, then mark the robots, tracks and OIs on its heat map."""
-        roles = tuple(self._snap.roles) if self._snap is not None else ("",) * self._n
-        key = (roles, self._heat_version)
+        roles, poses = job.roles, job.poses
+        key = (roles, job.heat[2])
         if self._panel_key != key:
-            self._panel_cache = self._build_panel(roles)
+            self._panel_cache = self._build_panel(roles, job.heat[0], job.heat[1])
             self._panel_key = key
         panel = frame[:, self._scene_w:]
         panel[:] = self._panel_cache
@@ -649,17 +815,16 @@ class VideoRecorder:
                                     y_map + (ymax - xy[:, 1]) / (ymax - ymin) * side])
 
         dot = max(2.0, side / 90)
-        if self._snap is not None:
-            for tr in self._snap.tracks:
-                u, v = map_px(np.asarray(tr.mean)[:2])[0]
-                _disc(panel, u, v, dot, TRACK_COLOUR)
-        for u, v in map_px(world.target_positions()):
+        for u, v in map_px(job.track_means):
+            _disc(panel, u, v, dot, TRACK_COLOUR)
+        for u, v in map_px(job.targets_xy):
             _disc(panel, u, v, 0.8 * dot, TRUE_OI_COLOUR)
         for i, (u, v) in enumerate(map_px(poses[:, :2])):
             _disc(panel, u, v, 1.3 * dot, role_colour(roles[i] if i < len(roles) else "", i),
                   ring=(255, 255, 255))
 
-    def _build_panel(self, roles: tuple[str, ...]) -> np.ndarray:
+    def _build_panel(self, roles: tuple[str, ...], heat_img: np.ndarray | None,
+                     heat_max: float) -> np.ndarray:
         """The panel without the moving markers: title, heat map, colour bar, legend."""
         pw, h, px = self._panel_w, self.params.height, self._px
         panel = np.empty((h, pw, 3), dtype=np.uint8)
@@ -675,14 +840,14 @@ class VideoRecorder:
         row = int(1.35 * px)
         legend_h = (5 + len(roles)) * row + int(0.5 * px)
         side = min(pw - 2 * pad, h - y - int(3.8 * px) - legend_h - pad)
-        if self._heat_img is not None and side > 16:
-            ny, nx = self._heat_img.shape[:2]
+        if heat_img is not None and side > 16:
+            ny, nx = heat_img.shape[:2]
             rows = np.minimum((np.arange(side) * ny) // side, ny - 1)
             cols = np.minimum((np.arange(side) * nx) // side, nx - 1)
             top = y + int(0.9 * px)
             text.draw(panel, "untracked-OI belief", pad, top - int(0.3 * px), px)
             y_map = top
-            panel[y_map:y_map + side, pad:pad + side] = self._heat_img[rows][:, cols]
+            panel[y_map:y_map + side, pad:pad + side] = heat_img[rows][:, cols]
             self._map_box = (pad, y_map, side)
             y = y_map + side + int(0.4 * px)
             # Colour bar with its scale.
@@ -690,7 +855,7 @@ class VideoRecorder:
             panel[y:y + max(4, px // 2), pad:pad + side] = bar[None]
             y += max(4, px // 2) + int(1.1 * px)
             text.draw(panel, "0", pad, y, int(0.85 * px))
-            label = f"{self._heat_max:.3g} m^-2"
+            label = f"{heat_max:.3g} m^-2"
             w_lab = text.bitmap(label, int(0.85 * px))[0].shape[1]
             text.draw(panel, label, pad + side - w_lab, y, int(0.85 * px))
             y += int(0.6 * px)
@@ -716,11 +881,16 @@ class VideoRecorder:
 
     # -- finishing --------------------------------------------------------
 
+    def _stop_thread(self) -> None:
+        """Let the render thread finish its queued frames and close its GL context."""
+        if self._thread is not None:
+            self._jobs.put(None)
+            self._thread.join()
+            self._thread = None
+
     def _release(self) -> None:
-        for r in (self._renderer, self._pip):
-            if r is not None:
-                r.close()
-        self._renderer = self._pip = None
+        self._stop_thread()
+        self._close_gl()
         if self._bar is not None:
             self._bar.close()
             self._bar = None
@@ -730,6 +900,8 @@ class VideoRecorder:
         try:
             if self._encoder is None:
                 raise VideoError("no frame was rendered (the episode never ticked)")
+            self._stop_thread()
+            self._raise_failure()
             self._encoder.finish()
         finally:
             self._release()
@@ -739,6 +911,7 @@ class VideoRecorder:
             "fps": self.params.fps, "width": self.params.width, "height": self.params.height,
             "camera": self.params.camera, "duration_s": self.frames / self.params.fps,
             "render_s": round(self.render_s, 4),
+            "render_thread": self.params.render_thread,
             "render_fps": round(self.frames / self.render_s, 2) if self.render_s > 0 else None,
             "software_rendering": is_software_renderer(self.info.get("gl_renderer", "")),
             "params": asdict(self.params),
@@ -749,11 +922,21 @@ class VideoRecorder:
     def abort(self) -> None:
         """Stop the encoder, close the renderer and remove the partial video."""
         try:
+            if self._failure is None:
+                self._failure = VideoError("aborted")  # the render thread skips what is queued
             if self._encoder is not None:
                 self._encoder.kill()
         finally:
             self._release()
             self._tmp.unlink(missing_ok=True)
+
+
+def _fixed_camera(camera_id: int) -> mujoco.MjvCamera:
+    """The model's camera ``camera_id``, as :meth:`mujoco.Renderer.update_scene` makes it."""
+    cam = mujoco.MjvCamera()
+    cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
+    cam.fixedcamid = camera_id
+    return cam
 
 
 def read_video_info(path: str | os.PathLike[str]) -> dict[str, Any]:
