@@ -99,6 +99,9 @@ def build_parser() -> argparse.ArgumentParser:
                           "and trajectory.npz (default 5)")
     run.add_argument("--set", dest="overrides", action="append", default=[],
                      metavar="KEY=VALUE", help="override a scenario field, e.g. planner.alpha=0.25")
+    run.add_argument("--path-workers", type=_positive_int, default=1, metavar="N",
+                     help="processes for JET's per-robot path solves (default 1); "
+                          "faster on idle cores, the same results")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
 
     mc = sub.add_parser("montecarlo", help="many seeded runs -> DIR/runs.jsonl, summary.json")
@@ -264,7 +267,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
             bar.update(min(t_s, bar.total) - bar.n)
 
     try:
-        result = run_episode(scenario, progress=progress, recorders=recorders)
+        result = run_episode(scenario, progress=progress, recorders=recorders,
+                             path_workers=args.path_workers)
         if bar is not None:
             bar.close()
             bar = None

@@ -51,13 +51,17 @@ def spawn_rngs(seed: int) -> dict[str, np.random.Generator]:
             zip(STREAMS, children, strict=True)}
 
 
-def make_planner(scenario: Scenario) -> Planner:
-    """The planner the scenario names."""
+def make_planner(scenario: Scenario, *, path_workers: int = 1) -> Planner:
+    """The planner the scenario names.
+
+    ``path_workers`` spreads JET's per-robot path solves over that many processes
+    (:mod:`jet_mj.planning.path_pool`); the other planners solve no paths and ignore it.
+    """
     name = scenario.planner.name
     if name == "placeholder":
         return CirclePlanner(scenario)
     if name in ("jet", "greedy-nbv"):
-        return JetPlanner(scenario, greedy=name == "greedy-nbv")
+        return JetPlanner(scenario, greedy=name == "greedy-nbv", path_workers=path_workers)
     if name in ("lawnmower", "explore-then-track"):
         return SweepPlanner(scenario, explore_first=name == "explore-then-track")
     raise ValueError(f"planner.name = {scenario.planner.name!r}: not available")
@@ -177,6 +181,7 @@ def run_episode(
     *,
     progress: Callable[[float], None] | None = None,
     recorders: Sequence[Recorder] = (),
+    path_workers: int = 1,
 ) -> EpisodeResult:
     """Run ``scenario`` for ``scenario.duration_s`` of simulated time.
 
@@ -186,6 +191,8 @@ def run_episode(
     progress : called with the simulated time after every planning step.
     recorders : each gets a :class:`StepSnapshot` every planning step and the
         live world at every control tick.
+    path_workers : processes for JET's path solves (1: this one); a speed setting,
+        the metrics are the same (:mod:`jet_mj.planning.path_pool`).
     """
     rngs = spawn_rngs(scenario.seed)
     scenario = resolve(scenario, rngs["scenario"])
@@ -209,7 +216,7 @@ def run_episode(
     rng_sense, rng_loc = rngs["sensing"], rngs["localization"]
     belief = TeamBelief(scenario, camera.detector, initial_poses=initial_estimates(
         scenario, robot_poses0, rng_loc))
-    planner = make_planner(scenario)
+    planner = make_planner(scenario, path_workers=path_workers)
     limits = DiffDriveLimits.from_robots_config(scenario.robots)
     tracker = KanayamaTracker()
     guard = CollisionGuard(
@@ -366,6 +373,8 @@ def run_episode(
                 stage["recorders"] += clock() - tic
         if progress is not None:
             progress(world.time_s)
+    if hasattr(planner, "close"):  # path workers; on an exception, garbage collection stops them
+        planner.close()
     final_refs = np.stack([ref.sample(n_steps * dt)[:2] for ref in plan.references]) \
         if plan is not None else np.zeros((n, 2))
     log(n_steps, final_refs)

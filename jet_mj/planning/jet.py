@@ -35,7 +35,8 @@ from controllers import DiffDriveLimits, Reference
 from jet_mj.planning.assignment import CostKind, assign, predict_tracks
 from jet_mj.planning.base import Plan, PlanningInfo, stay_reference
 from jet_mj.planning.nbv import NBVParams, NBVProblem, NBVSolution, NBVSolver
-from jet_mj.planning.path import PathOptimizer, PathParams
+from jet_mj.planning.path import PathOptimizer, PathParams, PathStats
+from jet_mj.planning.path_pool import PathSolverPool
 from jet_mj.planning.pursuit import PursuitParams, pursuit_reference
 from jet_mj.planning.reachability import reachable_disc, reachable_discs
 from jet_mj.scenario import Scenario
@@ -90,10 +91,16 @@ class JetPlanner:
     greedy : ``True`` runs ``greedy-nbv`` (``T = dt``).
     params : planner parameters; without them, the defaults with the scenario's
         ``planner.assignment_cost``.
+    path_workers : processes for the robots' path solves (this one included); 1
+        solves them in turn here. More changes the wall time, never a plan
+        (:mod:`jet_mj.planning.path_pool`). Call :meth:`close` when done.
     """
 
     def __init__(self, scenario: Scenario, *, greedy: bool = False,
-                 params: JetParams | None = None) -> None:
+                 params: JetParams | None = None, path_workers: int = 1) -> None:
+        if isinstance(path_workers, bool) or not isinstance(path_workers, int) \
+                or path_workers < 1:
+            raise ValueError(f"path_workers = {path_workers!r}: must be an integer >= 1")
         self.name = "greedy-nbv" if greedy else "jet"
         self.scenario = scenario
         self.params = params or JetParams(assignment_cost=scenario.planner.assignment_cost)
@@ -124,8 +131,15 @@ class JetPlanner:
         if pc.path_lateral_accel_limit_m_s2 > 0:
             path_params = replace(path_params,
                                   lateral_accel_max_m_s2=pc.path_lateral_accel_limit_m_s2)
-        self.paths = [PathOptimizer(path_params, self.limits, self.detector)
-                      for _ in range(n)]
+        # Serial: every robot's optimiser is here. Pooled: they are spread over processes.
+        self.path_pool: PathSolverPool | None = None
+        self.paths: list[PathOptimizer] = []
+        if path_workers > 1 and n > 1:
+            self.path_pool = PathSolverPool(path_params, self.limits, self.detector,
+                                            n_robots=n, workers=path_workers)
+        else:
+            self.paths = [PathOptimizer(path_params, self.limits, self.detector)
+                          for _ in range(n)]
         self._pursue = PursuitParams(stop_distance_m=self.params.pursuit_standoff_m)
         self._t0: float | None = None
         self._nbv: NBVSolution | None = None
@@ -206,61 +220,78 @@ class JetPlanner:
         keepout = self._keepout(info)
 
         tic = time.perf_counter()
-        refs: list[Reference] = []
-        roles: list[str] = []
-        path_failures = 0
+        refs: dict[int, Reference] = {}
+        roles: dict[int, str] = {}
+        requests: dict[int, dict] = {}
         poses = np.asarray(info.robot_poses, dtype=float)
         covs_xy = np.asarray(info.robot_covs)[:, :2, :2]  # converted once per step, not per robot
         wheels = info.wheel_speeds_rad_s
         for i, pose in enumerate(poses):
             if not active[i]:
-                refs.append(stay_reference(pose, t))
-                roles.append("failed")
+                refs[i] = stay_reference(pose, t)
+                roles[i] = "failed"
                 continue
             tid = self._track_of_robot[i]
             if sol.roles[i] == "pursuit" and tid in by_id:
                 # Hybrid behaviour: chase the OI, ignore exploration.
                 mean = by_id[tid].mean
                 goal = mean[:2] + self.params.pursuit_lead_s * mean[2:]
-                refs.append(pursuit_reference(pose, goal, t0_s=t, duration_s=time_left,
-                                              limits=self.limits, params=self._pursue,
-                                              dt_out_s=self.dt_s))
-                roles.append(f"pursuit {tid}")
+                refs[i] = pursuit_reference(pose, goal, t0_s=t, duration_s=time_left,
+                                            limits=self.limits, params=self._pursue,
+                                            dt_out_s=self.dt_s)
+                roles[i] = f"pursuit {tid}"
                 self._counts["hybrid_fallbacks"] += 1
                 continue
             # An NBV point the robot can no longer reach (it was blocked, or lagged its
             # reference) is left to the path OCP: it ends at the closest reachable point
             # and keeps the goal fixed, so the warm start survives (status "retargeted").
-            goal = sol.goals[i]
-            path = self.paths[i].solve(
+            requests[i] = dict(
                 t0_s=t, start_pose=pose, start_cov_xy=covs_xy[i],
-                goal_xy=goal, time_to_go_s=time_left, mixture=info.untracked,
+                goal_xy=sol.goals[i], time_to_go_s=time_left, mixture=info.untracked,
                 mixture_scale=info.untracked_scale, dt_out_s=self.dt_s,
                 arena_bounds_m=self.scenario.arena.bounds,
                 force_failure="path" in info.forced_solver_failures, keepout=keepout,
                 start_wheel_rates_rad_s=None if wheels is None else wheels[i])
-            path_failures += int(path.status.startswith("fallback"))
-            refs.append(path.reference)
-            roles.append(f"tracking {tid}" if tid >= 0 else "exploring")
+            roles[i] = f"tracking {tid}" if tid >= 0 else "exploring"
+        if self.path_pool is not None:
+            paths = self.path_pool.solve(requests)
+        else:
+            paths = {i: self.paths[i].solve(**kwargs) for i, kwargs in requests.items()}
+        path_failures = sum(p.status.startswith("fallback") for p in paths.values())
+        refs.update({i: p.reference for i, p in paths.items()})
         stats["path_ms"] = 1e3 * (time.perf_counter() - tic)
         stats["path_failures"] = float(path_failures)
         stats["time_left_s"] = time_left
         assignment = {i: int(tid) for i, tid in enumerate(self._track_of_robot) if tid >= 0}
-        return Plan(references=tuple(refs), roles=tuple(roles), nbv_goals=sol.goals.copy(),
+        n = len(poses)
+        return Plan(references=tuple(refs[i] for i in range(n)),
+                    roles=tuple(roles[i] for i in range(n)), nbv_goals=sol.goals.copy(),
                     assignment=assignment, stats=stats)
+
+    def path_stats(self) -> list[PathStats]:
+        """Each robot's path counters, wherever its optimiser lives."""
+        if self.path_pool is None:
+            return [p.stats for p in self.paths]
+        return [self.path_pool.stats(i) for i in range(self.scenario.robots.count)]
+
+    def close(self) -> None:
+        """Stop the path workers, if any (the planner cannot plan afterwards)."""
+        if self.path_pool is not None:
+            self.path_pool.close()
 
     def summary(self) -> dict[str, float]:
         """Solver and fallback counters over the episode."""
-        path_solves = sum(p.stats.solves for p in self.paths)
-        path_failures = sum(p.stats.failures for p in self.paths)
+        path_stats = self.path_stats()
+        path_solves = sum(p.solves for p in path_stats)
+        path_failures = sum(p.failures for p in path_stats)
         return {
             "solver_solves": float(self._counts["nbv_solves"] + path_solves),
             "solver_failures": float(self._counts["nbv_failures"] + path_failures),
             "hybrid_fallbacks": float(self._counts["hybrid_fallbacks"]),
             "infeasible_pairs": float(self._counts["infeasible_pairs"]),
-            "goal_retargets": float(sum(p.stats.retargeted for p in self.paths)),
-            "keepout_dropped": float(sum(p.stats.keepout_dropped for p in self.paths)),
-            "limits_dropped": float(sum(p.stats.limits_dropped for p in self.paths)),
+            "goal_retargets": float(sum(p.retargeted for p in path_stats)),
+            "keepout_dropped": float(sum(p.keepout_dropped for p in path_stats)),
+            "limits_dropped": float(sum(p.limits_dropped for p in path_stats)),
             "forced_failures": float(self._nbv_forced
-                                     + sum(p.stats.forced_failures for p in self.paths)),
+                                     + sum(p.forced_failures for p in path_stats)),
         }
