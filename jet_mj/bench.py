@@ -111,6 +111,10 @@ NULLABLE_KEYS = ("path_ocp.drake_snopt_median_ms",)
 # BENCHMARKS.md.
 REFERENCE_DIGESTS: dict[float, str] = {1.0: "469732415e95bb01", 60.0: "08d5bb5606f33471"}
 
+# Processes for the path solves of the bench's pooled episode (the machine's 2 cores).
+# The goals are judged on the default, serial episode; the pooled one is reported beside.
+PATH_WORKERS = 2
+
 # name -> (description, dotted key, comparison, threshold)
 GOALS: dict[str, tuple[str, str, str, float]] = {
     "path_ocp_vs_drake": ("path OCP median <= DRAKE+SNOPT median (ratio ours/DRAKE)",
@@ -1213,11 +1217,13 @@ def _bench_episode(cfg: BenchConfig, progress: Callable[[str], None]) -> dict[st
         s = load_scenario("paper-multi", [f"duration_s={duration}"])
         return resolve(s, spawn_rngs(s.seed)["scenario"])
 
-    def run(scenario: Any, make: Callable[[Path], Any] | None, tmp: Path) -> dict[str, Any]:
+    def run(scenario: Any, make: Callable[[Path], Any] | None, tmp: Path,
+            path_workers: int = 1) -> dict[str, Any]:
         recorder = make(tmp) if make is not None else None
         tic = time.perf_counter()
         try:
-            result = run_episode(scenario, recorders=[recorder] if recorder else [])
+            result = run_episode(scenario, recorders=[recorder] if recorder else [],
+                                 path_workers=path_workers)
             if recorder is not None:
                 recorder.close()
         except BaseException:
@@ -1283,13 +1289,22 @@ def _bench_episode(cfg: BenchConfig, progress: Callable[[str], None]) -> dict[st
             interpreted = run(scenario, None, tmp / "interpreted")
         interpreted["codegen_speedup"] = interpreted["wall_s"] / base["wall_s"]
         out["interpreted"] = interpreted
+        # The robots' path solves in PATH_WORKERS processes (jet_mj.planning.path_pool):
+        # the same metrics, in less wall time where cores are idle. Worker start-up counts.
+        progress(f"episode: {cfg.episode_s:g} s, path solves in {PATH_WORKERS} processes")
+        pooled = run(scenario, None, tmp / "pooled", path_workers=PATH_WORKERS)
+        pooled["workers"] = PATH_WORKERS
+        pooled["speedup"] = base["wall_s"] / pooled["wall_s"]
+        out["path_workers"] = pooled
         digests = [r["digest"] for r in plain_rows + rerun_rows]
         reference = REFERENCE_DIGESTS.get(cfg.episode_s)
-        views = [r["reference_view_digest"] for r in plain_rows + rerun_rows + [interpreted]]
+        views = [r["reference_view_digest"]
+                 for r in plain_rows + rerun_rows + [interpreted, pooled]]
         out["results_unchanged"] = {
             "reference_digest": reference, "digests": digests,
             "interpreted_digest": interpreted["digest"], "reference_view_digests": views,
             "compiled_equals_interpreted": all(d == interpreted["digest"] for d in digests),
+            "pooled_equals_serial": all(d == pooled["digest"] for d in digests),
             "same_as_reference": (None if reference is None
                                   else all(d == reference for d in views))}
         if rerun_error is None:
@@ -1558,10 +1573,16 @@ def format_table(bench: dict[str, Any]) -> str:
         rows.append(("episode, interpreted paths", "", "", "",
                      f"{_fmt(ip.get('realtime_factor'), 'x')} real time, "
                      f"{_fmt(ip.get('codegen_speedup'), 'x')} the compiled run's wall time"))
+    pw = ep.get("path_workers") or {}
+    if pw:
+        rows.append((f"episode, {pw.get('workers')} path workers", "", "", "",
+                     f"{_fmt(pw.get('realtime_factor'), 'x')} real time, "
+                     f"{_fmt(pw.get('speedup'), 'x')} faster than serial"))
     same = ep.get("results_unchanged") or {}
     if same:
         rows.append(("episode metrics", "", "", "",
                      f"compiled = interpreted: {_fmt(same.get('compiled_equals_interpreted'))}; "
+                     f"pooled = serial: {_fmt(same.get('pooled_equals_serial'))}; "
                      f"same as the reference digest {same.get('reference_digest')}: "
                      f"{_fmt(same.get('same_as_reference'))}"))
     rr = ep.get("rerun") or {}

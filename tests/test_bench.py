@@ -178,8 +178,12 @@ def test_bench_checks_that_results_are_unchanged(quick: tuple) -> None:
     assert views and all(d == same["reference_digest"] for d in views)
     assert same["digests"] and all(d == same["interpreted_digest"] for d in same["digests"])
     assert same["compiled_equals_interpreted"] is True
+    assert same["pooled_equals_serial"] is True  # the path solves in worker processes
+    assert len(views) == len(same["digests"]) + 2  # + the interpreted and the pooled run
     assert same["same_as_reference"] is True
     assert quick[0]["episode"]["interpreted"]["sim_s"] == quick[0]["episode"]["sim_s"]
+    pooled = quick[0]["episode"]["path_workers"]
+    assert pooled["workers"] == 2 and pooled["sim_s"] == quick[0]["episode"]["sim_s"]
     # And every timed path solve, replayed interpreted, gives the same plan bit for bit.
     interp = quick[0]["path_ocp"]["interpreted"]
     assert interp["count"] > 0 and interp["identical_plans"] == interp["count"]

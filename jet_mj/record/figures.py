@@ -988,6 +988,7 @@ def plot_bench(bench: Mapping[str, Any]) -> Figure:
     # Episode.
     bars = [("no recorders", "episode.realtime_factor"),
             ("paths interpreted", "episode.interpreted.realtime_factor"),
+            ("path workers", "episode.path_workers.realtime_factor"),
             ("Rerun", "episode.rerun.realtime_factor"),
             ("video", "episode.video.realtime_factor")]
     for i, (_, key) in enumerate(bars):
