@@ -24,6 +24,7 @@ derivative functions come from the on-disk cache).
 
 from __future__ import annotations
 
+import signal
 import socket
 import subprocess
 import sys
@@ -43,7 +44,12 @@ class PathWorkerError(RuntimeError):
 
 
 def _serve(conn: Connection) -> None:
-    """A worker: one optimiser per robot it owns; solve what each message asks."""
+    """A worker: one optimiser per robot it owns; solve what each message asks.
+
+    Ctrl-C reaches the whole process group; the planner's process decides, and
+    a worker ends when told to or when its socket closes (the planner died).
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         params, limits, detector, robots = conn.recv()
         optimisers = {i: PathOptimizer(params, limits, detector) for i in robots}
@@ -51,7 +57,7 @@ def _serve(conn: Connection) -> None:
         conn.send(("error", traceback.format_exc()))
         return
     conn.send(("ready", None))
-    while (requests := conn.recv()) is not None:
+    while (requests := _next(conn)) is not None:
         try:
             out = {i: (optimisers[i].solve(**kwargs), optimisers[i].stats)
                    for i, kwargs in requests.items()}
@@ -60,6 +66,13 @@ def _serve(conn: Connection) -> None:
             continue
         conn.send(("ok", out))
     conn.close()
+
+
+def _next(conn: Connection) -> Any:
+    try:
+        return conn.recv()
+    except (EOFError, OSError):
+        return None
 
 
 def _shutdown(conns: list[Connection], procs: list[subprocess.Popen]) -> None:
