@@ -226,8 +226,8 @@ def _run_long(monkeypatch: pytest.MonkeyPatch) -> dict:
            "cpu_ms": np.zeros((n_steps, n_robots)), "role": np.zeros((n_steps, n_robots), int)}
     original = episode_mod.make_planner
 
-    def timed_planner(s):
-        planner = original(s)
+    def timed_planner(s, **kwargs):
+        planner = original(s, **kwargs)
         plan = planner.plan
         for i, opt in enumerate(planner.paths):
             def counted(*a, _solve=opt.solve, _opt=opt, _i=i, **kw):
