@@ -347,6 +347,8 @@ def run_episode(
             tic = clock()
             est = belief.robot_poses()
             oi_xy = oi_means[:, :2] + (t_ctrl - t_step) * oi_means[:, 2:]
+            if not scenario.targets.solid:  # nothing to brake for
+                oi_xy = oi_xy[:0]
             vw, slowed = guard.command(est, tracker.command(est, ref_states), oi_xy,
                                        np.full(len(oi_xy), scenario.targets.radius_m))
             wheels = unicycle_to_wheels(vw[:, 0], vw[:, 1], limits)

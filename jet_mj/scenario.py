@@ -193,6 +193,10 @@ class TargetsConfig:
     min_robot_distance_m : drawn OIs start at least this far from every robot.
     allow_more_than_robots : accept ``m > n`` (outside the paper's guarantee).
     initially_tracked : the OIs start as tracks (study 1), not in the untracked belief.
+    solid : if false, robots and OIs pass through each other, as the paper's point
+        robots and point OIs do: no contact between them in MuJoCo, and neither the
+        collision guard nor JET's path keep-out treats an OI as an obstacle. OIs still
+        bounce off walls, obstacles and each other, and robots off everything else.
     """
 
     count: int = 0
@@ -205,6 +209,7 @@ class TargetsConfig:
     min_robot_distance_m: float = 3.0
     allow_more_than_robots: bool = False
     initially_tracked: bool = False
+    solid: bool = True
 
     def __post_init__(self) -> None:
         if not isinstance(self.count, int) or isinstance(self.count, bool) or self.count < 0:

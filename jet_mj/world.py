@@ -144,7 +144,7 @@ def compose(scenario: Scenario) -> mjcf.RootElement:
     ----------
     scenario : the episode's configuration; uses ``arena``, ``obstacles``,
         ``robots`` (count, ``max_wheel_speed_rad_s``), ``targets`` (count,
-        ``radius_m``, ``max_speed_m_s``) and ``physics.sim_dt_s``.
+        ``radius_m``, ``max_speed_m_s``, ``solid``) and ``physics.sim_dt_s``.
 
     Returns
     -------
@@ -157,8 +157,10 @@ def compose(scenario: Scenario) -> mjcf.RootElement:
     _add_obstacles(arena, scenario.obstacles, scenario.arena.wall_height_m)
 
     w_max = scenario.robots.max_wheel_speed_rad_s
+    robot_bodies, target_bodies = [], []
     for i in range(scenario.robots.count):
         robot = mjcf.from_path(str(robot_xml))
+        robot_bodies += robot.find_all("body")
         robot.model = f"robot{i}"
         for act in robot.find_all("actuator"):
             act.ctrlrange = (-w_max, w_max)
@@ -178,7 +180,14 @@ def compose(scenario: Scenario) -> mjcf.RootElement:
         cap.size = (2.0 * radius / 3.0, cap.size[1])
         for act in target.find_all("actuator"):
             act.ctrlrange = (-v_max, v_max)
+        target_bodies += target.find_all("body")
         arena.attach(target)
+    if not scenario.targets.solid:
+        # Excluded pairs rather than new contact bits: OIs must still meet the walls,
+        # obstacles and each other, and robots everything but the OIs.
+        for rb in robot_bodies:
+            for tb in target_bodies:
+                arena.contact.add("exclude", body1=rb, body2=tb)
     return arena
 
 

@@ -70,7 +70,8 @@ class JetParams:
     pursuit_standoff_m : and stops this far short of it (centre to centre), m: the
         footprints (0.2 m + 0.15 m) plus a margin, the baselines' chase distance too.
     keepout_margin_m : paths keep the robot's footprint this far from every nearby
-        tracked OI's body (predicted mean), m; negative disables the keep-out.
+        tracked OI's body (predicted mean), m; negative disables the keep-out, and so
+        do OIs that are not solid (``targets.solid = false``).
     """
 
     assignment_cost: CostKind = "euclidean"
@@ -193,7 +194,7 @@ class JetPlanner:
     def _keepout(self, info: PlanningInfo) -> np.ndarray | None:
         """(k, 5) keep-out discs for the paths: every tracked OI's mean and velocity, m."""
         margin = self.params.keepout_margin_m
-        if margin < 0 or not info.tracks:
+        if margin < 0 or not info.tracks or not self.scenario.targets.solid:
             return None
         radius = (self.scenario.robots.footprint_radius_m + self.scenario.targets.radius_m
                   + margin)
