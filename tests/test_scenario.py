@@ -95,6 +95,22 @@ def test_path_acceleration_limits_reach_the_path_ocp() -> None:
             load_scenario("paper-single", [f"{key}=-1"])
 
 
+@pytest.mark.parametrize("solid", [True, False])
+def test_only_solid_targets_get_a_path_keep_out(solid: bool) -> None:
+    from jet_mj.planning.base import PlanningInfo, TrackInfo
+    from jet_mj.planning.jet import JetPlanner
+
+    planner = JetPlanner(load_scenario("paper-single", [f"targets.solid={str(solid).lower()}"]))
+    track = TrackInfo(id=0, mean=np.array([1.0, 2.0, 0.2, 0.0]), cov=0.01 * np.eye(4))
+    info = PlanningInfo(t_s=0.0, robot_poses=np.zeros((1, 3)), robot_covs=np.zeros((1, 3, 3)),
+                        tracks=(track,))
+    keepout = planner._keepout(info)
+    if solid:  # footprint 0.2 m + OI radius 0.15 m + the 0.05 m margin
+        np.testing.assert_allclose(keepout, [[1.0, 2.0, 0.2, 0.0, 0.4]])
+    else:
+        assert keepout is None
+
+
 def test_assignment_cost_reaches_the_planner() -> None:
     from jet_mj.planning.jet import JetPlanner
 

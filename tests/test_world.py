@@ -304,3 +304,44 @@ def test_body_contacts_name_who_touches_whom() -> None:
     touch_oi, touch_robot = w.body_contacts()
     assert touch_oi.tolist() == [False, False, True, False]
     assert touch_robot.tolist() == [True, True, False, False]
+
+
+def test_non_solid_targets_touch_no_robot_but_the_rest_still_collide() -> None:
+    # The same layout as above: robot 2 overlaps OI 0, robots 0 and 1 overlap each other.
+    poses = np.array([[-4.0, -4.0, 0.0], [-3.61, -4.0, 0.0], [0.0, 0.0, 0.0], [4.0, 4.0, 0.0]])
+    states = np.array([[0.34, 0.0, 0.0, 0.0], [-4.0, 4.0, 0.0, 0.0]])
+    w = World.from_scenario(Scenario(robots=RobotsConfig(count=4),
+                                     targets=TargetsConfig(count=2, solid=False)), poses, states)
+    w.step(5)
+    touch_oi, touch_robot = w.body_contacts()
+    assert touch_oi.tolist() == [False, False, False, False]
+    assert touch_robot.tolist() == [True, True, False, False]
+
+
+@pytest.mark.parametrize("solid", [True, False])
+def test_a_robot_drives_through_a_non_solid_oi_and_pushes_a_solid_one(solid: bool) -> None:
+    # A robot at 0.5 m/s, 1 m short of a standing OI, for 4 s (it would end 1 m past it).
+    sc = Scenario(robots=RobotsConfig(count=1), targets=TargetsConfig(count=1, solid=solid))
+    w = World.from_scenario(sc, np.array([[-1.0, 0.0, 0.0]]), np.zeros((1, 4)))
+    w.set_target_velocity_commands(np.zeros((1, 2)))
+    steps = int(round(0.1 / sc.physics.sim_dt_s))
+    for _ in range(40):
+        w.set_wheel_commands(np.full((1, 2), 0.5 / R_WHEEL))
+        w.step(steps)
+    moved = np.linalg.norm(w.target_positions()[0])
+    if solid:
+        assert moved > 0.3  # pushed ahead of the robot (or pinned against it)
+    else:
+        assert moved < 1e-3
+        assert w.robot_poses()[0, 0] > 0.8
+
+
+def test_a_non_solid_oi_still_stays_inside_the_walls() -> None:
+    sc = Scenario(robots=RobotsConfig(count=1), targets=TargetsConfig(count=1, solid=False))
+    w = World.from_scenario(sc, np.array([[-4.0, -4.0, 0.0]]), np.array([[5.0, 0.0, 0.5, 0.0]]))
+    steps = int(round(0.1 / sc.physics.sim_dt_s))
+    for _ in range(40):  # 4 s at 0.5 m/s towards the wall 1 m away
+        w.set_target_velocity_commands(np.array([[0.5, 0.0]]))
+        w.step(steps)
+    half = sc.arena.size_m[0] / 2
+    assert w.target_positions()[0, 0] < half - sc.targets.radius_m + 0.01
