@@ -116,6 +116,13 @@ is unchanged. Without measured rates the first stage is free. A robot at
 speed may be unable to brake in time for a wall margin or a keep-out disc;
 if the problem is infeasible without the keep-out too, it is solved once more
 with every limit row zeroed by a parameter (``PathStats.limits_dropped``).
+The terminal constraint fixes where a horizon ends, not how fast: a plan could
+reach a goal near a wall at full speed, and the next horizon, held to ``a``,
+could not stop before it (study 1 at 2.3 m/s, seed 7: 2.2 m/s into the east
+wall at a horizon's end, a 0.5 m localisation error after it). So with
+arena bounds the last stage's wheel rates are bounded by
+``sqrt(2 a d / r)``, ``d`` the goal's distance to the edge of the margin box:
+each wheel, and so the robot, can then stop within ``d``.
 Turns are the second limit. The wheel-rate bounds ``|v| + |omega| L / 2 <=
 v_max`` allow a centripetal acceleration ``|v omega|`` of up to ``v_max^2 /
 (2 L)`` (at ``v = v_max / 2``): 1.7 m/s^2 at 1 m/s, but 10.4 m/s^2 at
@@ -1199,6 +1206,14 @@ class PathOptimizer:
             hi = np.maximum([xmax - mg, ymax - mg], np.maximum(start[:2], goal))
             idx = 5 * np.arange(1, n)[:, None] + np.arange(2)[None]  # interior knot x, y
             lbx[idx], ubx[idx] = lo, hi
+            alpha = self.params.wheel_accel_max_rad_s2
+            if alpha is not None:
+                # Arrive able to stop inside the margin box: the horizon ends at the goal
+                # with a free speed, and the next horizon can only brake at alpha.
+                room = max(0.0, float(np.min(np.concatenate([goal - lo, hi - goal]))))
+                w_end = min(self._w_max, math.sqrt(2.0 * alpha * room
+                                                    / self.limits.wheel_radius_m))
+                lbx[5 * (n - 1) + 3:5 * n], ubx[5 * (n - 1) + 3:5 * n] = -w_end, w_end
         lbx[0:3] = ubx[0:3] = start  # x(t0) fixed through its bounds
         return lbx, ubx
 
