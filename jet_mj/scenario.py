@@ -126,7 +126,8 @@ class RobotsConfig:
     wheel_radius_m, track_width_m : wheel radius and distance between wheel centres, metres.
     footprint_radius_m : radius of the disc that bounds the chassis, metres.
     collision_guard : slow a robot down before it drives into a teammate or a tracked
-        OI (:mod:`controllers.collision_guard`); ``false`` gives the paper's point robots.
+        OI (:mod:`controllers.collision_guard`); ``false`` turns it off, and
+        ``targets.solid = false`` takes the OIs out of it (the paper's point bodies).
     guard_clearance_m : footprint gap at which the guard stops motion towards a body, m.
     guard_braking_distance_m : the guard's speed cap rises from 0 at the clearance to the
         top speed this much farther out, m; the guard uses at least

@@ -7,8 +7,9 @@ this test makes them checkable:
 
 - *leaves the path*: for at least 10 % of the time the robot is more than
   0.3 m (half the detector's 0.6 m standard deviation) farther from the OI's
-  path than the bodies' keep-out radius (robot footprint + OI radius + the
-  path keep-out margin, 0.4 m), i.e. beyond 0.7 m;
+  path than the closest it may come to the OI: 0 for point bodies, and for
+  solid ones the keep-out radius (robot footprint + OI radius + the path
+  keep-out margin, 0.4 m), i.e. beyond 0.7 m;
 - *crosses about once per horizon*: the side changes across the OI's path
   (``oi_path_crossings``, 5 cm hysteresis) per horizon lie in [0.5, 1.5].
 
@@ -16,13 +17,26 @@ Both are pooled over seeds 0 to 4 of the bundled scenario (the OI moves
 deterministically, so its realised path is its expected path; the seed moves
 the sensing and localisation noise).
 
-The first criterion used to be "more than 0.3 m from the path". Once the
-path keep-out existed (the robot may not come closer than 0.4 m to the OI),
-a robot riding beside its OI met it at every seed, so the check could not
-fail; it now counts distance beyond the keep-out.
+**Point bodies, as the paper's (the scenario as shipped, ``targets.solid =
+false``): reproduced.** The robot may drive through its OI: no contact in
+MuJoCo, no collision guard or path keep-out for it. Measured (twelfth session,
+30 s): seeds 0 to 4 cross 7 to 10 times in 15 horizons, 0.57 per horizon
+pooled, and are beyond 0.3 m 27 to 32 % of the time (30 % pooled); the robot
+passes within 0.02 to 0.09 m of its OI's centre, and the horizon detection
+rates are 0.57 to 0.71 against 1 - alpha = 0.65. Seeds 5 to 9: 0.60 per
+horizon and 34 to 47 % (diagnostic runs outside the project).
 
-**The behaviour is not reproduced, so this is a strict expected failure.**
-Measured (30 s, 15 horizons per seed): on seed 0, 8 crossings (0.53 per
+**Solid bodies (``--set targets.solid=true``): not reproduced, a strict
+expected failure.** Everything below is about them; it is why the scenario
+models the paper's point bodies.
+
+With solid bodies the first criterion counts distance beyond the 0.4 m
+keep-out: the robot may not come closer than that to its OI, so "more than
+0.3 m from the path" held at every seed even for a robot riding beside its OI,
+and could not fail.
+
+Measured with solid bodies (30 s, 15 horizons per seed; the sessions before
+point bodies, when this was the scenario as shipped): on seed 0, 8 crossings (0.53 per
 horizon) and a 90th-percentile distance of 0.59 m; on seeds 1 to 9, 0 to 4
 crossings (0.00 to 0.27 per horizon; 0 on six of them) and 90th
 percentiles of 0.38 to 0.48 m (seeds 5 to 9, and the variants below, measured
@@ -117,38 +131,69 @@ from jet_mj.scenario import load_scenario
 SEEDS = range(5)
 
 
-@pytest.fixture(scope="module")
-def runs() -> list[dict]:
+def _runs(overrides: list[str]) -> list[dict]:
     out = []
     for seed in SEEDS:
-        result = run_episode(load_scenario("paper-single", [f"seed={seed}"]))
+        result = run_episode(load_scenario("paper-single", [f"seed={seed}", *overrides]))
         s = result.scenario
         robot = result.robot_poses[:, 0, :2]
         oi = result.target_states[:, 0, :2]
-        keepout = s.robots.footprint_radius_m + s.targets.radius_m + JetParams().keepout_margin_m
+        closest = (s.robots.footprint_radius_m + s.targets.radius_m
+                   + JetParams().keepout_margin_m) if s.targets.solid else 0.0
         out.append({"seed": seed, "to_path": point_to_polyline_distance(robot, oi),
-                    "keepout_m": keepout, "crossings": oi_path_crossings(robot, oi),
+                    "closest_m": closest, "crossings": oi_path_crossings(robot, oi),
                     "horizons": result.times_s[-1] / s.planner.horizon_s,
                     "failures": result.metrics["solver_failures"]})
     for r in out:
+        beyond = r["closest_m"] + 0.3
         print(f"seed {r['seed']}: {r['crossings']} crossings in {r['horizons']:.0f} horizons, "
               f"p90 distance {np.percentile(r['to_path'], 90):.2f} m, beyond "
-              f"{r['keepout_m'] + 0.3:.2f} m {np.mean(r['to_path'] > r['keepout_m'] + 0.3):.0%}")
+              f"{beyond:.2f} m {np.mean(r['to_path'] > beyond):.0%}")
     return out
 
 
+@pytest.fixture(scope="module")
+def runs() -> list[dict]:
+    return _runs([])
+
+
+@pytest.fixture(scope="module")
+def solid_runs() -> list[dict]:
+    return _runs(["targets.solid=true"])
+
+
+def _behaviour(runs: list[dict]) -> tuple[float, float, str]:
+    away = np.mean(np.concatenate([r["to_path"] > r["closest_m"] + 0.3 for r in runs]))
+    per_horizon = sum(r["crossings"] for r in runs) / sum(r["horizons"] for r in runs)
+    summary = (f"time beyond the closest approach + 0.3 m {away:.0%}, "
+               f"{per_horizon:.2f} crossings/horizon")
+    return away, per_horizon, summary
+
+
+def test_paper_single_is_the_papers_point_bodies() -> None:
+    assert load_scenario("paper-single").targets.solid is False
+
+
 @pytest.mark.slow
-def test_paper_single_solves_without_failures(runs: list[dict]) -> None:
-    assert all(r["failures"] == 0 for r in runs), [r["failures"] for r in runs]
+def test_paper_single_solves_without_failures(runs: list[dict],
+                                              solid_runs: list[dict]) -> None:
+    assert all(r["failures"] == 0 for r in runs + solid_runs), \
+        [r["failures"] for r in runs + solid_runs]
+
+
+@pytest.mark.slow
+def test_paper_single_robot_explores_and_crosses_the_oi_path(runs: list[dict]) -> None:
+    away, per_horizon, summary = _behaviour(runs)
+    assert away >= 0.10, summary
+    assert 0.5 <= per_horizon <= 1.5, summary
 
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
-    "paper-single does not show Fig. SingleRobot: on seeds 1-9 the robot rides beside its "
-    "OI at the keep-out distance (0-4 crossings in 15 horizons); see the module docstring"))
-def test_paper_single_robot_explores_and_crosses_the_oi_path(runs: list[dict]) -> None:
-    away = np.mean(np.concatenate([r["to_path"] > r["keepout_m"] + 0.3 for r in runs]))
-    per_horizon = sum(r["crossings"] for r in runs) / sum(r["horizons"] for r in runs)
-    summary = f"time beyond the keep-out + 0.3 m {away:.0%}, {per_horizon:.2f} crossings/horizon"
+    "with solid bodies paper-single does not show Fig. SingleRobot: on seeds 1-9 the robot "
+    "rides beside its OI at the keep-out distance (0-4 crossings in 15 horizons); see the "
+    "module docstring"))
+def test_with_solid_bodies_the_robot_rides_beside_its_oi(solid_runs: list[dict]) -> None:
+    away, per_horizon, summary = _behaviour(solid_runs)
     assert away >= 0.10, summary
     assert 0.5 <= per_horizon <= 1.5, summary
