@@ -304,8 +304,9 @@ def test_control_authority_what_holds(authority_doc: dict) -> None:
     The distance to the OI's path grows at both steps and the mass swept from
     0.8 to 2.3 m/s (one-sided paired t-tests at 5 %, ``_paired_steps``). And the
     2.3 m/s robot flies its plans: its controller reference gap stays below
-    0.1 m on every seed (measured 0.013 to 0.030 m; 0.6 m without the path
-    OCP's dynamic limits, when turns lifted a wheel).
+    0.1 m on every seed (measured 0.016 to 0.021 m; 0.6 m without the path
+    OCP's dynamic limits, when turns lifted a wheel, and 0.104 m on seed 7 with
+    point bodies before the terminal speed bound, when it hit a wall).
     """
     doc = authority_doc
     steps = doc["authority_steps"]
@@ -320,9 +321,10 @@ def test_control_authority_what_holds(authority_doc: dict) -> None:
 # strict: the runs are seeded and deterministic, so a pass means docs/studies.md is stale.
 @pytest.mark.xfail(strict=True, reason=(
     "known disagreement with the paper's Fig. SingleRobot (docs/studies.md, measured 60 s "
-    "runs, seeds 0-9, with the path OCP's dynamic limits): the mean distance to the OI path "
-    "grows with authority, the prior mass swept does not grow from 0.3 to 0.8 m/s (0.008 +- "
-    "0.011), and the robot visits the peak in 0, 2 and 8 of 10 runs at 0.3 / 0.8 / 2.3 m/s"))
+    "runs, seeds 0-9, point bodies, with the path OCP's dynamic limits): the mean distance "
+    "to the OI path and the prior mass swept grow with authority (the mass's first step "
+    "barely: t = 1.85 against 1.83), but the robot visits the peak in only 2, 6 and 10 of "
+    "10 runs at 0.3 / 0.8 / 2.3 m/s"))
 def test_control_authority_full_claims(authority_doc: dict) -> None:
     """The paper's claims, judged over seeds (one run per level flips with noise)."""
     doc = authority_doc
