@@ -965,6 +965,57 @@ def _authority_metrics(res: Any, rec: _PlanRecorder, excess: float, oi_speed: fl
     }
 
 
+@dataclass(frozen=True)
+class _PriorMeasures:
+    """The untracked prior on the study's grid, and its peak (see :func:`_prior_grid`)."""
+
+    pts: np.ndarray
+    prior: np.ndarray
+    extent: tuple[float, float, float, float]
+    cell_area: float
+    peak_xy: np.ndarray
+    peak_density: np.ndarray
+
+
+def _prior_measures(scenario: Any, cell_m: float) -> _PriorMeasures:
+    pts, prior, extent = _prior_grid(scenario, cell_m)
+    cell_area = ((extent[1] - extent[0]) / prior.shape[1]) * ((extent[3] - extent[2])
+                                                              / prior.shape[0])
+    k_max = int(np.argmax(prior))
+    comps = scenario.prior.components
+    if comps:  # the peak's own Gaussian (heaviest component), for the peak-mass measure
+        c = max(comps, key=lambda c_: c_.weight)
+        mu, S = np.asarray(c.mean_m, float), np.asarray(c.cov_m2, float)
+        e = pts - mu
+        peak_density = np.exp(-0.5 * np.einsum("pi,ij,pj->p", e, np.linalg.inv(S), e))
+    else:
+        peak_density = np.where(np.arange(len(pts)) == k_max, 1.0, 0.0)
+    return _PriorMeasures(pts=pts, prior=prior, extent=extent, cell_area=cell_area,
+                          peak_xy=pts[k_max], peak_density=peak_density.reshape(prior.shape))
+
+
+@dataclass(frozen=True)
+class _AuthorityJob:
+    spec: _EpisodeSpec
+    excess: float
+    oi_speed: float
+    params: ControlAuthorityParams
+
+
+def _run_authority_episode(job: _AuthorityJob) -> dict[str, Any]:
+    """One study-1 episode and its metrics (process-pool worker).
+
+    The mass integrals over the 5 cm grid cost about as much as the episode, so
+    they run in the worker too, beside the others, and the progress bar counts them.
+    """
+    out = _run_recorded_episode(job.spec)
+    pm = _prior_measures(out["result"].scenario, job.params.grid_cell_m)
+    out["metrics"] = _authority_metrics(out["result"], out["recorder"], job.excess,
+                                        job.oi_speed, pm.pts, pm.prior, pm.cell_area,
+                                        pm.peak_xy, pm.peak_density, job.params)
+    return out
+
+
 def control_authority_study(params: ControlAuthorityParams | None = None, *,
                             quick: bool = False, progress: Progress | None = None
                             ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
@@ -988,30 +1039,17 @@ def control_authority_study(params: ControlAuthorityParams | None = None, *,
         *common, f"seed={seed}", f"robots.max_speed_m_s={oi_speed + a!r}"))
         for seed in seeds for a in levels]
     workers = params.workers if params.workers is not None else _default_workers(len(specs))
-    every_out = _pool_map(_run_recorded_episode, specs, workers, progress)
+    jobs = [_AuthorityJob(spec=spec, excess=levels[k % len(levels)], oi_speed=oi_speed,
+                          params=params) for k, spec in enumerate(specs)]
+    every_out = _pool_map(_run_authority_episode, jobs, workers, progress)
     outs = every_out[:len(levels)]  # the first seed: runs and the figure
-
-    sc0 = outs[0]["result"].scenario
-    pts, prior, extent = _prior_grid(sc0, params.grid_cell_m)
-    cell_area = ((extent[1] - extent[0]) / prior.shape[1]) * ((extent[3] - extent[2])
-                                                              / prior.shape[0])
-    k_max = int(np.argmax(prior))
-    peak_xy = pts[k_max]
-    comps = sc0.prior.components
-    if comps:  # the peak's own Gaussian (heaviest component), for the peak-mass measure
-        c = max(comps, key=lambda c_: c_.weight)
-        mu, S = np.asarray(c.mean_m, float), np.asarray(c.cov_m2, float)
-        e = pts - mu
-        peak_density = np.exp(-0.5 * np.einsum("pi,ij,pj->p", e, np.linalg.inv(S), e))
-    else:
-        peak_density = np.where(np.arange(len(pts)) == k_max, 1.0, 0.0)
-    peak_density = peak_density.reshape(prior.shape)
+    pm = _prior_measures(outs[0]["result"].scenario, params.grid_cell_m)
+    prior, extent, peak_xy = pm.prior, pm.extent, pm.peak_xy
 
     runs, arrays = [], []
     for a, out in zip(params.excess_authorities_m_s, outs, strict=True):
         res, rec = out["result"], out["recorder"]
-        runs.append(_authority_metrics(res, rec, a, oi_speed, pts, prior, cell_area,
-                                       peak_xy, peak_density, params))
+        runs.append(out["metrics"])
         every = max(1, int(round(params.plan_every_s / res.scenario.planner.dt_s)))
         st = res.scenario.targets
         ideal = ideal_oi_path(np.asarray(st.states[0][:2], float), np.asarray(
@@ -1022,10 +1060,7 @@ def control_authority_study(params: ControlAuthorityParams | None = None, *,
                        "prior": prior, "extent": extent})
 
     seed_runs = list(runs)
-    for k, out in enumerate(every_out[len(levels):]):
-        res, rec = out["result"], out["recorder"]
-        seed_runs.append(_authority_metrics(res, rec, levels[k % len(levels)], oi_speed, pts,
-                                            prior, cell_area, peak_xy, peak_density, params))
+    seed_runs += [out["metrics"] for out in every_out[len(levels):]]
     for k, r in enumerate(seed_runs):
         r["seed"] = int(seeds[k // len(levels)])
     by_level = _by_authority(seed_runs, levels)
@@ -1044,7 +1079,7 @@ def control_authority_study(params: ControlAuthorityParams | None = None, *,
         "oi_speed_m_s": oi_speed,
         "prior_peak_xy_m": peak_xy.tolist(),
         "prior_peak_density_m2": float(prior.max()),
-        "prior_total_mass_on_grid": float(np.sum(prior) * cell_area),
+        "prior_total_mass_on_grid": float(np.sum(prior) * pm.cell_area),
         "definitions": {
             "excess_authority": "robots.max_speed_m_s minus the OI speed |(vx, vy)|",
             "mean_distance_to_oi_path_m": "time mean of the distance from the robot's true "
