@@ -457,30 +457,33 @@ def test_acceleration_limit_off_leaves_the_problem_unchanged() -> None:
 
 
 def test_acceleration_limit_arrives_able_to_stop_inside_the_margin() -> None:
-    """A goal 2 cm inside the 0.3 m wall margin: the last stage's wheels can brake in 2 cm.
+    """At 2.5 m/s, a goal 2 cm inside the 0.3 m wall margin: the last stage can brake in 2 cm.
 
-    Without it a plan ends at the goal at cruise speed, and the next horizon, held to
-    the same limit, cannot stop before the wall (study 1 at 2.3 m/s, seed 7: 2.2 m/s
-    into the east wall at a horizon's end, docs/studies.md).
+    Without it a plan ends at the goal at speed, and the next horizon, held to the
+    same limit, cannot stop before the wall (study 1 at 2.3 m/s, seed 7: 2.2 m/s
+    into the east wall at a horizon's end, docs/studies.md). At 1 m/s a stop fits in
+    the margin and the bound is off.
     """
-    start, goal = np.array([3.88, 0.0, 0.0]), np.array([5.68, 0.0])
+    fast = DiffDriveLimits(wheel_radius_m=0.05, track_width_m=0.3, max_wheel_speed_rad_s=50.0)
+    start, goal = np.array([3.18, 0.0, 0.0]), np.array([5.68, 0.0])
     rest = np.zeros(2)
-    w_end = np.sqrt(2.0 * ACCEL_RAD_S2 * 0.02 / LIMITS.wheel_radius_m)
-    free = _solve(PathOptimizer(PathParams(wheel_accel_max_rad_s2=ACCEL_RAD_S2), LIMITS, RING),
-                  start_pose=start, goal_xy=goal, time_to_go_s=2.0,
-                  start_wheel_rates_rad_s=rest)
+    w_end = np.sqrt(2.0 * ACCEL_RAD_S2 * 0.02 / fast.wheel_radius_m)
+    limited = PathParams(wheel_accel_max_rad_s2=ACCEL_RAD_S2)
+    free = _solve(PathOptimizer(limited, fast, RING), start_pose=start, goal_xy=goal,
+                  time_to_go_s=2.0, start_wheel_rates_rad_s=rest)
     assert np.abs(_wheels(*free.knot_controls[-1])).max() > 1.5 * w_end  # the check can fail
-    opt = PathOptimizer(PathParams(wheel_accel_max_rad_s2=ACCEL_RAD_S2), LIMITS, RING)
+    opt = PathOptimizer(limited, fast, RING)
     sol = _solve(opt, start_pose=start, goal_xy=goal, time_to_go_s=2.0,
                  arena_bounds_m=(-6, 6, -6, 6), start_wheel_rates_rad_s=rest)
     assert sol.status in ("solved", "relaxed"), sol.solver_status
     assert opt.stats.limits_dropped == 0
     assert np.abs(_wheels(*sol.knot_controls[-1])).max() <= w_end * (1 + 1e-6)
     assert np.hypot(*(sol.knot_states[-1, :2] - goal)) <= 0.05
-    # Without the limit the terminal speed stays free (the kinematic problem is unchanged).
-    plain = _solve(PathOptimizer(PathParams(), LIMITS, RING), start_pose=start, goal_xy=goal,
-                   time_to_go_s=2.0, arena_bounds_m=(-6, 6, -6, 6))
-    assert np.abs(_wheels(*plain.knot_controls[-1])).max() > 1.5 * w_end
+    # At 1 m/s (a stop takes 0.18 m of the 0.3 m margin) the terminal speed stays free.
+    slow = _solve(PathOptimizer(limited, LIMITS, RING), start_pose=np.array([3.88, 0.0, 0.0]),
+                  goal_xy=goal, time_to_go_s=2.0, arena_bounds_m=(-6, 6, -6, 6),
+                  start_wheel_rates_rad_s=rest)
+    assert np.abs(_wheels(*slow.knot_controls[-1])).max() > 1.5 * w_end
 
 
 def test_limits_that_cannot_be_met_are_dropped_not_failed() -> None:

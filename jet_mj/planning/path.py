@@ -122,7 +122,14 @@ could not stop before it (study 1 at 2.3 m/s, seed 7: 2.2 m/s into the east
 wall at a horizon's end, a 0.5 m localisation error after it). So with
 arena bounds the last stage's wheel rates are bounded by
 ``sqrt(2 a d / r)``, ``d`` the goal's distance to the edge of the margin box:
-each wheel, and so the robot, can then stop within ``d``.
+each wheel, and so the robot, can then stop within ``d``. The bound is on
+only where a stop from the top wheel rate ``w_max`` does not fit in the
+margin, ``(w_max r)^2 / (2 a r) > arena_margin_m``: 0.92 m at study 1's
+2.27 m/s, against 0.15 m at 0.9 m/s. At 1 m/s it would bind at every NBV
+point on the NBV's own 0.3 m arena margin and make the robot arrive there at
+rest; measured on 20-seed ``paper-multi`` sweeps with the limits on, that
+cost 0.04 to 0.05 of horizon detection rate on both root seeds (0.592 and
+0.534 against 0.630 and 0.584).
 Turns are the second limit. The wheel-rate bounds ``|v| + |omega| L / 2 <=
 v_max`` allow a centripetal acceleration ``|v omega|`` of up to ``v_max^2 /
 (2 L)`` (at ``v = v_max / 2``): 1.7 m/s^2 at 1 m/s, but 10.4 m/s^2 at
@@ -555,6 +562,10 @@ class PathOptimizer:
         n_keep = p.keepout_bodies
         accel = p.wheel_accel_max_rad_s2
         self._limited = accel is not None or p.lateral_accel_max_m_s2 is not None
+        # The terminal speed bound (module notes, "Acceleration limit"): only where a stop
+        # from the top speed does not fit in the arena margin.
+        self._terminal_brake = accel is not None and (
+            self._w_max ** 2 * self.limits.wheel_radius_m / (2.0 * accel) > p.arena_margin_m)
         # Dynamic limits: (on, on at stage 0, w_L, w_R of the start), between the GM and
         # keep-out blocks; on = 0 zeroes every limit row (the limits-dropped attempt).
         self._par_acc = 6 + 6 * n_s * k_max
@@ -1206,10 +1217,10 @@ class PathOptimizer:
             hi = np.maximum([xmax - mg, ymax - mg], np.maximum(start[:2], goal))
             idx = 5 * np.arange(1, n)[:, None] + np.arange(2)[None]  # interior knot x, y
             lbx[idx], ubx[idx] = lo, hi
-            alpha = self.params.wheel_accel_max_rad_s2
-            if alpha is not None:
+            if self._terminal_brake:
                 # Arrive able to stop inside the margin box: the horizon ends at the goal
                 # with a free speed, and the next horizon can only brake at alpha.
+                alpha = self.params.wheel_accel_max_rad_s2
                 room = max(0.0, float(np.min(np.concatenate([goal - lo, hi - goal]))))
                 w_end = min(self._w_max, math.sqrt(2.0 * alpha * room
                                                     / self.limits.wheel_radius_m))
