@@ -301,8 +301,9 @@ def authority_doc(tmp_path_factory: pytest.TempPathFactory) -> dict:
 def test_control_authority_what_holds(authority_doc: dict) -> None:
     """What study 1 does reproduce (docs/studies.md), so that a regression shows.
 
-    The distance to the OI's path grows at both steps and the mass swept from
-    0.8 to 2.3 m/s (one-sided paired t-tests at 5 %, ``_paired_steps``). And the
+    The distance to the OI's path and the mass swept grow at both steps
+    (one-sided paired t-tests at 5 %, ``_paired_steps``; measured t = 3.6 and
+    13.4 for the distance, 2.6 and 10.2 for the mass, docs/studies.md). And the
     2.3 m/s robot flies its plans: its controller reference gap stays below
     0.1 m on every seed (measured 0.016 to 0.021 m; 0.6 m without the path
     OCP's dynamic limits, when turns lifted a wheel, and 0.104 m on seed 7 with
@@ -311,7 +312,7 @@ def test_control_authority_what_holds(authority_doc: dict) -> None:
     doc = authority_doc
     steps = doc["authority_steps"]
     assert all(st["grows"] for st in steps["mean_distance_to_oi_path_m"]), steps
-    assert steps["prior_mass_swept"][1]["grows"], steps["prior_mass_swept"]
+    assert all(st["grows"] for st in steps["prior_mass_swept"]), steps["prior_mass_swept"]
     fast = [r for r in doc["seed_runs"] if r["excess_authority_m_s"] == 2.3]
     assert len(fast) == 10
     assert max(r["reference_gap_m"] for r in fast) < 0.1, [r["reference_gap_m"] for r in fast]
@@ -322,9 +323,8 @@ def test_control_authority_what_holds(authority_doc: dict) -> None:
 @pytest.mark.xfail(strict=True, reason=(
     "known disagreement with the paper's Fig. SingleRobot (docs/studies.md, measured 60 s "
     "runs, seeds 0-9, point bodies, with the path OCP's dynamic limits): the mean distance "
-    "to the OI path and the prior mass swept grow with authority (the mass's first step "
-    "barely: t = 1.85 against 1.83), but the robot visits the peak in only 2, 6 and 10 of "
-    "10 runs at 0.3 / 0.8 / 2.3 m/s"))
+    "to the OI path and the prior mass swept grow with authority, but the robot visits the "
+    "peak in only 0, 2 and 10 of 10 runs at 0.3 / 0.8 / 2.3 m/s"))
 def test_control_authority_full_claims(authority_doc: dict) -> None:
     """The paper's claims, judged over seeds (one run per level flips with noise)."""
     doc = authority_doc
