@@ -127,9 +127,10 @@ only where a stop from the top wheel rate ``w_max`` does not fit in the
 margin, ``(w_max r)^2 / (2 a r) > arena_margin_m``: 0.92 m at study 1's
 2.27 m/s, against 0.15 m at 0.9 m/s. At 1 m/s it would bind at every NBV
 point on the NBV's own 0.3 m arena margin and make the robot arrive there at
-rest; measured on 20-seed ``paper-multi`` sweeps with the limits on, that
-cost 0.04 to 0.05 of horizon detection rate on both root seeds (0.592 and
-0.534 against 0.630 and 0.584).
+rest; measured on 20-seed ``paper-multi`` sweeps with the limits on (the
+bound at every speed, commit ``9273bc5``), that cost 0.04 to 0.05 of
+horizon detection rate on both root seeds (0.592 and 0.534 against 0.630
+and 0.584).
 Turns are the second limit. The wheel-rate bounds ``|v| + |omega| L / 2 <=
 v_max`` allow a centripetal acceleration ``|v omega|`` of up to ``v_max^2 /
 (2 L)`` (at ``v = v_max / 2``): 1.7 m/s^2 at 1 m/s, but 10.4 m/s^2 at
