@@ -21,10 +21,11 @@ the sensing and localisation noise).
 false``): reproduced.** The robot may drive through its OI: no contact in
 MuJoCo, no collision guard or path keep-out for it. Measured (twelfth session,
 30 s): seeds 0 to 4 cross 7 to 10 times in 15 horizons, 0.57 per horizon
-pooled, and are beyond 0.3 m 27 to 32 % of the time (30 % pooled); the robot
-passes within 0.02 to 0.09 m of its OI's centre, and the horizon detection
-rates are 0.57 to 0.71 against 1 - alpha = 0.65. Seeds 5 to 9: 0.60 per
-horizon and 34 to 47 % (diagnostic runs outside the project).
+pooled, and are beyond 0.3 m 27 to 32 % of the time (30 % pooled). With a
+diagnostic script outside the project: the robot passes within 0.02 to 0.09 m
+of its OI's centre, the horizon detection rates are 0.57 to 0.71 against
+1 - alpha = 0.65, and seeds 5 to 9 give 0.60 crossings per horizon and 34 to
+47 % beyond 0.3 m.
 
 **Solid bodies (``--set targets.solid=true``): not reproduced, a strict
 expected failure.** Everything below is about them; it is why the scenario
