@@ -1000,6 +1000,7 @@ class _AuthorityJob:
     excess: float
     oi_speed: float
     params: ControlAuthorityParams
+    prior: _PriorMeasures  # the same for every run: built once (about 2 s)
 
 
 def _run_authority_episode(job: _AuthorityJob) -> dict[str, Any]:
@@ -1007,9 +1008,10 @@ def _run_authority_episode(job: _AuthorityJob) -> dict[str, Any]:
 
     The mass integrals over the 5 cm grid cost about as much as the episode, so
     they run in the worker too, beside the others, and the progress bar counts them.
+    The prior's grid comes with the job.
     """
     out = _run_recorded_episode(job.spec)
-    pm = _prior_measures(out["result"].scenario, job.params.grid_cell_m)
+    pm = job.prior
     out["metrics"] = _authority_metrics(out["result"], out["recorder"], job.excess,
                                         job.oi_speed, pm.pts, pm.prior, pm.cell_area,
                                         pm.peak_xy, pm.peak_density, job.params)
@@ -1039,12 +1041,18 @@ def control_authority_study(params: ControlAuthorityParams | None = None, *,
         *common, f"seed={seed}", f"robots.max_speed_m_s={oi_speed + a!r}"))
         for seed in seeds for a in levels]
     workers = params.workers if params.workers is not None else _default_workers(len(specs))
+    # The prior every run starts from, on the first run's resolved scenario (as
+    # run_episode resolves it); only the seed and the top speed differ between runs.
+    from jet_mj.episode import spawn_rngs
+    from jet_mj.scenario import resolve
+
+    first = load_scenario(specs[0].scenario, list(specs[0].overrides))
+    pm = _prior_measures(resolve(first, spawn_rngs(first.seed)["scenario"]), params.grid_cell_m)
+    prior, extent, peak_xy = pm.prior, pm.extent, pm.peak_xy
     jobs = [_AuthorityJob(spec=spec, excess=levels[k % len(levels)], oi_speed=oi_speed,
-                          params=params) for k, spec in enumerate(specs)]
+                          params=params, prior=pm) for k, spec in enumerate(specs)]
     every_out = _pool_map(_run_authority_episode, jobs, workers, progress)
     outs = every_out[:len(levels)]  # the first seed: runs and the figure
-    pm = _prior_measures(outs[0]["result"].scenario, params.grid_cell_m)
-    prior, extent, peak_xy = pm.prior, pm.extent, pm.peak_xy
 
     runs, arrays = [], []
     for a, out in zip(params.excess_authorities_m_s, outs, strict=True):
