@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from jet_mj.experiments import studies as S
-from jet_mj.scenario import ScenarioError
+from jet_mj.scenario import ScenarioError, load_scenario
 
 # ---------------------------------------------------------------------------
 # Study 3: covariance
@@ -250,6 +250,9 @@ def test_control_authority_quick(tmp_path):
     assert set(doc["claims"]) == {"mean_distance_grows_with_authority",
                                   "mass_swept_grows_with_authority", "visits_peak_in_every_run"}
     assert doc["prior_total_mass_on_grid"] == pytest.approx(1.0, abs=1e-3)
+    riding = doc["riding_reference"]
+    assert 0.0 < riding["prior_mass_swept"] < 1.0 and 0.0 <= riding["peak_mass_swept"] < 1.0
+    assert set(doc["beyond_riding"]) == {"0.3", "0.8", "2.3"}
     assert {"control_authority.png", "control_authority.svg",
             "control_authority_metrics.png"} <= set(doc["figures"])
     assert json.loads((tmp_path / "study.json").read_text()) == doc
@@ -292,6 +295,36 @@ def test_paired_steps_need_the_seeds_to_agree():
     assert not flat[0]["grows"] and flat[0]["t"] is None  # no rise, no spread
 
 
+def test_riding_reference_is_the_ois_own_path() -> None:
+    """In 3 s the OI, from (-3, 2) at (0.2, -0.1) m/s, ends 8.61 m from the peak
+    (4.525, -4.525): that is the riding sensor's closest approach; it sees none of
+    the peak, which lies beyond the detector's 1.8 m gate."""
+    from jet_mj.episode import spawn_rngs
+    from jet_mj.scenario import resolve
+
+    sc = load_scenario("paper-single")
+    sc = resolve(sc, spawn_rngs(sc.seed)["scenario"])
+    pm = S._prior_measures(sc, 0.1)
+    ref = S.riding_reference(sc, pm, 3.0)
+    end = np.array([-3.0 + 0.6, 2.0 - 0.3])
+    assert ref["min_distance_to_peak_m"] == pytest.approx(
+        float(np.hypot(*(end - pm.peak_xy))), abs=1e-9)
+    assert ref["min_distance_to_peak_at_s"] == pytest.approx(3.0)
+    assert ref["peak_mass_swept"] < 1e-6 < ref["prior_mass_swept"]
+
+
+def test_beyond_riding_counts_closer_as_better() -> None:
+    rows = [{"excess_authority_m_s": 0.3, "prior_mass_swept": m, "peak_mass_swept": m,
+             "min_distance_to_peak_m": d} for m, d in ((0.5, 0.9), (0.6, 1.0), (0.55, 0.8))]
+    ref = {"prior_mass_swept": 0.4, "peak_mass_swept": 0.7, "min_distance_to_peak_m": 1.2}
+    e = S._beyond_riding(rows, [0.3], ref)["0.3"]
+    assert e["prior_mass_swept"]["beats_riding"]  # +0.15 +- 0.03
+    assert not e["peak_mass_swept"]["beats_riding"]  # all three below 0.7
+    assert e["peak_mass_swept"]["seeds_better"] == 0
+    assert e["min_distance_to_peak_m"]["beats_riding"]  # 0.3 m closer on average
+    assert e["min_distance_to_peak_m"]["advantage_mean"] == pytest.approx(0.3)
+
+
 @pytest.fixture(scope="module")
 def authority_doc(tmp_path_factory: pytest.TempPathFactory) -> dict:
     return S.run_study("control-authority", tmp_path_factory.mktemp("authority"))
@@ -308,11 +341,20 @@ def test_control_authority_what_holds(authority_doc: dict) -> None:
     0.1 m on every seed (measured 0.016 to 0.021 m; 0.6 m without the path
     OCP's dynamic limits, when turns lifted a wheel, and 0.104 m on seed 7 with
     point bodies before the terminal speed bound, when it hit a wall).
+
+    And at every authority the robot explores beyond what tracking alone gives:
+    against a sensor riding on the OI's path (``riding_reference``), it sweeps
+    more prior mass and more of the peak's, and comes closer to the peak
+    (one-sided t-tests at 5 % over the seeds, ``_beyond_riding``; the weakest, the
+    peak's mass at 0.3 m/s, measured 0.817 against 0.729, t = 4.9).
     """
     doc = authority_doc
     steps = doc["authority_steps"]
     assert all(st["grows"] for st in steps["mean_distance_to_oi_path_m"]), steps
     assert all(st["grows"] for st in steps["prior_mass_swept"]), steps["prior_mass_swept"]
+    beyond = doc["beyond_riding"]
+    assert len(beyond) == 3 and all(len(e) == 3 for e in beyond.values()), beyond
+    assert all(m["beats_riding"] for e in beyond.values() for m in e.values()), beyond
     fast = [r for r in doc["seed_runs"] if r["excess_authority_m_s"] == 2.3]
     assert len(fast) == 10
     assert max(r["reference_gap_m"] for r in fast) < 0.1, [r["reference_gap_m"] for r in fast]

@@ -977,6 +977,72 @@ class _PriorMeasures:
     peak_density: np.ndarray
 
 
+def riding_reference(scenario: Any, pm: _PriorMeasures, duration_s: float
+                     ) -> dict[str, Any]:
+    """What a robot riding exactly on its OI would have seen: the baseline of pure tracking.
+
+    The sensor is carried along the OI's untouched path (:func:`ideal_oi_path`, what
+    its deterministic driver commands), facing along it, with a scan every ``dt``
+    as the robot's. Its prior mass swept, the peak's mass swept and its closest
+    approach to the peak are what tracking alone gives; a robot that explores, and
+    *attempts to sense the peak* (the paper's words), beats them.
+
+    Returns
+    -------
+    dict with ``prior_mass_swept``, ``peak_mass_swept``, ``min_distance_to_peak_m``
+    and ``min_distance_to_peak_at_s``.
+    """
+    from jet_mj.sensing.detector import DetectionModel
+
+    dt = scenario.planner.dt_s
+    t = np.arange(int(round(duration_s / dt)) + 1) * dt
+    st = scenario.targets.states[0]
+    xy = ideal_oi_path(np.asarray(st[:2], float), np.asarray(st[2:], float), t,
+                       scenario.arena.bounds, scenario.targets.radius_m)
+    step = np.diff(xy, axis=0)
+    heading = np.arctan2(step[:, 1], step[:, 0])  # the scans at the first K - 1 instants
+    survive = swept_survival(np.column_stack([xy[:-1], heading]), pm.pts,
+                             DetectionModel.from_config(scenario.sensor)
+                             ).reshape(pm.prior.shape)
+    d_peak = np.hypot(*(xy - pm.peak_xy).T)
+    k = int(np.argmin(d_peak))
+    return {"prior_mass_swept": float(np.sum(pm.prior * (1.0 - survive)) * pm.cell_area),
+            "peak_mass_swept": float(np.sum(pm.peak_density * (1.0 - survive))
+                                     / np.sum(pm.peak_density)),
+            "min_distance_to_peak_m": float(d_peak[k]),
+            "min_distance_to_peak_at_s": float(t[k])}
+
+
+def _beyond_riding(seed_runs: Sequence[dict[str, Any]], levels: Sequence[float],
+                   reference: Mapping[str, float]) -> dict[str, Any]:
+    """Per authority, the robot against the riding baseline, over seeds.
+
+    For ``prior_mass_swept`` and ``peak_mass_swept`` the robot beats the baseline
+    if the per-seed excess over it is positive by a one-sided t-test at 5 %; for
+    ``min_distance_to_peak_m`` if the robot comes closer (the same test on the
+    baseline minus the robot). With one seed, or no spread, the sign decides.
+    """
+    from scipy.stats import t as student_t
+
+    out: dict[str, Any] = {}
+    for a in levels:
+        rows = [r for r in seed_runs if r["excess_authority_m_s"] == a]
+        entry: dict[str, Any] = {}
+        for key, sign in (("prior_mass_swept", 1.0), ("peak_mass_swept", 1.0),
+                          ("min_distance_to_peak_m", -1.0)):
+            d = sign * (np.array([r[key] for r in rows], dtype=float) - reference[key])
+            n = len(d)
+            se = float(d.std(ddof=1) / math.sqrt(n)) if n > 1 else 0.0
+            t_crit = float(student_t.ppf(0.95, n - 1)) if n > 1 else None
+            beats = bool(d.mean() / se > t_crit) if se else bool(d.mean() > 0)
+            entry[key] = {"robot_mean": float(np.mean([r[key] for r in rows])),
+                          "riding": float(reference[key]), "advantage_mean": float(d.mean()),
+                          "standard_error": se if n > 1 else None,
+                          "seeds_better": int(np.sum(d > 0)), "beats_riding": beats}
+        out[str(a)] = entry
+    return out
+
+
 def _prior_measures(scenario: Any, cell_m: float) -> _PriorMeasures:
     pts, prior, extent = _prior_grid(scenario, cell_m)
     cell_area = ((extent[1] - extent[0]) / prior.shape[1]) * ((extent[3] - extent[2])
@@ -1047,7 +1113,9 @@ def control_authority_study(params: ControlAuthorityParams | None = None, *,
     from jet_mj.scenario import resolve
 
     first = load_scenario(specs[0].scenario, list(specs[0].overrides))
-    pm = _prior_measures(resolve(first, spawn_rngs(first.seed)["scenario"]), params.grid_cell_m)
+    first = resolve(first, spawn_rngs(first.seed)["scenario"])
+    pm = _prior_measures(first, params.grid_cell_m)
+    riding = riding_reference(first, pm, duration)
     prior, extent, peak_xy = pm.prior, pm.extent, pm.peak_xy
     jobs = [_AuthorityJob(spec=spec, excess=levels[k % len(levels)], oi_speed=oi_speed,
                           params=params, prior=pm) for k, spec in enumerate(specs)]
@@ -1080,6 +1148,7 @@ def control_authority_study(params: ControlAuthorityParams | None = None, *,
         "mass_swept_grows_with_authority": all(st["grows"] for st in steps["prior_mass_swept"]),
         "visits_peak_in_every_run": bool(all(r["visits_peak"] for r in seed_runs)),
     }
+    beyond = _beyond_riding(seed_runs, levels, riding)
     result = {
         "params": asdict(params),
         "duration_s": duration,
@@ -1107,6 +1176,12 @@ def control_authority_study(params: ControlAuthorityParams | None = None, *,
                                "as a share of it",
             "visits_peak": "min over time of |robot - prior peak| <= peak_visit_radius_m; the "
                            "peak is the prior density's maximum on the grid",
+            "riding_reference": "the same measures for a sensor carried along the OI's "
+                                "untouched path, facing along it, scanning every dt: what "
+                                "tracking alone sees (riding_reference())",
+            "beyond_riding": "per authority, the robot's advantage over riding_reference "
+                             "(more mass swept, a closer approach to the peak), mean over "
+                             "seeds; beats_riding: one-sided t-test at 5 % over the seeds",
             "planned_realised_gap_m": "for every re-plan (every dt) the mean over its knots "
                                       "after the plan time (to the end of its horizon) of "
                                       "|planned(t) - realised(t)|, averaged over the re-plans; "
@@ -1128,6 +1203,8 @@ def control_authority_study(params: ControlAuthorityParams | None = None, *,
         "seed_runs": [{key: r[key] for key in _SEED_RUN_KEYS} for r in seed_runs],
         "by_authority": by_level,
         "authority_steps": steps,
+        "riding_reference": riding,
+        "beyond_riding": beyond,
         "claims": claims,
         "passed": bool(all(claims.values())),
     }
@@ -1135,7 +1212,8 @@ def control_authority_study(params: ControlAuthorityParams | None = None, *,
 
 
 _SEED_RUN_KEYS = ("seed", "excess_authority_m_s", "mean_distance_to_oi_path_m",
-                  "prior_mass_swept", "min_distance_to_peak_m", "visits_peak",
+                  "prior_mass_swept", "peak_mass_swept", "min_distance_to_peak_m",
+                  "visits_peak",
                   "planned_realised_gap_m", "reference_gap_m", "oi_path_crossings")
 
 
@@ -1398,8 +1476,11 @@ def _figures_control_authority(out_dir: Path, study: dict[str, Any],
         ax.set_ylabel(label)
     axes[2].axhline(study["params"]["peak_visit_radius_m"], color="C1", ls="--", lw=1.0,
                     label="visit radius")
+    riding = study["riding_reference"]
+    for ax, key in ((axes[1], "prior_mass_swept"), (axes[2], "min_distance_to_peak_m")):
+        ax.axhline(riding[key], color="m", ls=":", lw=1.0, label="riding on the OI")
     axes[0].legend(fontsize=7)
-    axes[2].legend(fontsize=7)
+    axes[2].legend(fontsize=7, loc="center right")
     paths += F.save_figure(fig2, out_dir / "control_authority_metrics")
     return [p.name for p in paths]
 
