@@ -250,6 +250,8 @@ def test_control_authority_quick(tmp_path):
     assert set(doc["claims"]) == {"mean_distance_grows_with_authority",
                                   "mass_swept_grows_with_authority", "visits_peak_in_every_run"}
     assert doc["prior_total_mass_on_grid"] == pytest.approx(1.0, abs=1e-3)
+    assert all(r["peak_belief_density_initial_m2"] > r["mean_belief_density_at_closest_m2"] > 0
+               for r in doc["runs"])
     riding = doc["riding_reference"]
     assert 0.0 < riding["prior_mass_swept"] < 1.0 and 0.0 <= riding["peak_mass_swept"] < 1.0
     assert set(doc["beyond_riding"]) == {"0.3", "0.8", "2.3"}
@@ -355,6 +357,14 @@ def test_control_authority_what_holds(authority_doc: dict) -> None:
     beyond = doc["beyond_riding"]
     assert len(beyond) == 3 and all(len(e) == 3 for e in beyond.values()), beyond
     assert all(m["beats_riding"] for e in beyond.values() for m in e.values()), beyond
+    # Why the 0.3 m/s robot stops short of the peak: when it is nearest, the belief
+    # there is below the arena's mean (measured on 9 of 10 seeds, median 0.13 of it;
+    # at least 9 of 10 is a one-sided sign test at 5 %, P = 11/1024).
+    slow = [r for r in doc["seed_runs"] if r["excess_authority_m_s"] == 0.3]
+    depleted = [r["peak_belief_density_at_closest_m2"] < r["mean_belief_density_at_closest_m2"]
+                for r in slow]
+    assert sum(depleted) >= 9, [(r["seed"], r["peak_belief_density_at_closest_m2"])
+                                for r in slow]
     fast = [r for r in doc["seed_runs"] if r["excess_authority_m_s"] == 2.3]
     assert len(fast) == 10
     assert max(r["reference_gap_m"] for r in fast) < 0.1, [r["reference_gap_m"] for r in fast]

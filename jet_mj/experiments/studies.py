@@ -42,7 +42,7 @@ import math
 import os
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -762,16 +762,22 @@ class _EpisodeSpec:
     scenario: str
     overrides: tuple[str, ...]
     keep_snapshots_at_s: tuple[float, ...] = ()
+    probe_xy: tuple[tuple[float, float], ...] = ()
 
 
 class _PlanRecorder:
     """Keeps, per planning step, every robot's planned path and the planner's decisions.
 
     Implements :class:`jet_mj.record.snapshot.Recorder`; snapshots at the
-    requested times are kept whole (for the study-2 figure).
+    requested times are kept whole (for the study-2 figure). With ``probe_xy``
+    it also keeps, at every step, the untracked belief's density at those points
+    (``untracked_scale * untracked.pdf``, m^-2) and its mean over the arena
+    (``bounds``, on a grid of 0.25 m cells).
     """
 
-    def __init__(self, keep_at_s: Sequence[float] = (), dt_s: float = 0.1) -> None:
+    def __init__(self, keep_at_s: Sequence[float] = (), dt_s: float = 0.1,
+                 probe_xy: Sequence[Sequence[float]] = (),
+                 bounds: Sequence[float] = (0.0, 1.0, 0.0, 1.0)) -> None:
         self.t_s: list[float] = []
         self.plans: list[list[tuple[np.ndarray, np.ndarray]]] = []
         self.roles: list[tuple[str, ...]] = []
@@ -782,6 +788,13 @@ class _PlanRecorder:
         self.kept: dict[float, Any] = {}
         self._keep = tuple(float(t) for t in keep_at_s)
         self._half = 0.5 * dt_s
+        self._probe = np.asarray(probe_xy, dtype=float).reshape(-1, 2)
+        xmin, xmax, ymin, ymax = bounds
+        gx, gy = np.meshgrid(np.arange(xmin + 0.125, xmax, 0.25),
+                             np.arange(ymin + 0.125, ymax, 0.25))
+        self._grid = np.column_stack([gx.ravel(), gy.ravel()])
+        self.probe_density: list[np.ndarray] = []
+        self.mean_density: list[float] = []
 
     def log_step(self, snapshot: Any) -> None:
         t = float(snapshot.t_s)
@@ -794,6 +807,10 @@ class _PlanRecorder:
         self.assignment.append(dict(snapshot.assignment))
         self.tracks.append([(int(tr.id), np.array(tr.mean[:2])) for tr in snapshot.tracks])
         self.targets_true.append(np.array(snapshot.target_states_true[:, :2]))
+        if len(self._probe):
+            scale, pdf = snapshot.untracked_scale, snapshot.untracked.pdf
+            self.probe_density.append(scale * pdf(self._probe))
+            self.mean_density.append(float(scale * np.mean(pdf(self._grid))))
         for tk in self._keep:
             if abs(t - tk) < self._half and tk not in self.kept:
                 self.kept[tk] = snapshot
@@ -813,7 +830,8 @@ def _run_recorded_episode(spec: _EpisodeSpec) -> dict[str, Any]:
     from jet_mj.episode import run_episode
 
     scenario = load_scenario(spec.scenario, list(spec.overrides))
-    rec = _PlanRecorder(spec.keep_snapshots_at_s, scenario.planner.dt_s)
+    rec = _PlanRecorder(spec.keep_snapshots_at_s, scenario.planner.dt_s, spec.probe_xy,
+                        scenario.arena.bounds)
     result = run_episode(scenario, recorders=[rec])
     return {"result": result, "recorder": rec}
 
@@ -914,6 +932,13 @@ def _authority_metrics(res: Any, rec: _PlanRecorder, excess: float, oi_speed: fl
     peak_swept = float(np.sum(peak_density * (1.0 - survive)) / np.sum(peak_density))
     d_peak = np.hypot(*(rxy - peak_xy).T)
     k_peak = int(np.argmin(d_peak))
+    # The belief the planner saw at the peak when the robot came closest: what was left
+    # there to draw it in (the recorder logs every planning step, at t_s).
+    j = int(np.argmin(np.abs(np.asarray(rec.t_s) - t[k_peak]))) if rec.probe_density else None
+    probe = {} if j is None else {
+        "peak_belief_density_initial_m2": float(rec.probe_density[0][0]),
+        "peak_belief_density_at_closest_m2": float(rec.probe_density[j][0]),
+        "mean_belief_density_at_closest_m2": float(rec.mean_density[j])}
     plans = [(rec.t_s[k], rec.plans[k][0][0], rec.plans[k][0][1]) for k in range(len(rec.t_s))]
     gaps = planned_realised_gap(plans, t, rxy)
     every = max(1, int(round(params.plan_every_s / sc.planner.dt_s)))
@@ -944,6 +969,7 @@ def _authority_metrics(res: Any, rec: _PlanRecorder, excess: float, oi_speed: fl
         "min_distance_to_peak_m": float(d_peak[k_peak]),
         "min_distance_to_peak_at_s": float(t[k_peak]),
         "visits_peak": bool(d_peak[k_peak] <= params.peak_visit_radius_m),
+        **probe,
         "planned_realised_gap_m": float(np.nanmean(gaps)),
         "planned_realised_gap_every_plan_period_m": float(np.nanmean(gaps[::every])),
         "planned_realised_gap_max_m": float(np.nanmax(gaps)),
@@ -1116,6 +1142,8 @@ def control_authority_study(params: ControlAuthorityParams | None = None, *,
     first = resolve(first, spawn_rngs(first.seed)["scenario"])
     pm = _prior_measures(first, params.grid_cell_m)
     riding = riding_reference(first, pm, duration)
+    specs = [replace(spec, probe_xy=(tuple(pm.peak_xy.tolist()),))
+             for spec in specs]
     prior, extent, peak_xy = pm.prior, pm.extent, pm.peak_xy
     jobs = [_AuthorityJob(spec=spec, excess=levels[k % len(levels)], oi_speed=oi_speed,
                           params=params, prior=pm) for k, spec in enumerate(specs)]
@@ -1176,6 +1204,12 @@ def control_authority_study(params: ControlAuthorityParams | None = None, *,
                                "as a share of it",
             "visits_peak": "min over time of |robot - prior peak| <= peak_visit_radius_m; the "
                            "peak is the prior density's maximum on the grid",
+            "peak_belief_density_at_closest_m2": "the untracked belief's density at the "
+                                                 "peak (expected OIs per m^2) at the "
+                                                 "planning step nearest the robot's "
+                                                 "closest approach; _initial_ at t = 0, and "
+                                                 "mean_belief_density_at_closest_m2 its "
+                                                 "mean over the arena then (0.25 m grid)",
             "riding_reference": "the same measures for a sensor carried along the OI's "
                                 "untouched path, facing along it, scanning every dt: what "
                                 "tracking alone sees (riding_reference())",
@@ -1213,7 +1247,8 @@ def control_authority_study(params: ControlAuthorityParams | None = None, *,
 
 _SEED_RUN_KEYS = ("seed", "excess_authority_m_s", "mean_distance_to_oi_path_m",
                   "prior_mass_swept", "peak_mass_swept", "min_distance_to_peak_m",
-                  "visits_peak",
+                  "visits_peak", "peak_belief_density_initial_m2",
+                  "peak_belief_density_at_closest_m2", "mean_belief_density_at_closest_m2",
                   "planned_realised_gap_m", "reference_gap_m", "oi_path_crossings")
 
 
@@ -1479,8 +1514,10 @@ def _figures_control_authority(out_dir: Path, study: dict[str, Any],
     riding = study["riding_reference"]
     for ax, key in ((axes[1], "prior_mass_swept"), (axes[2], "min_distance_to_peak_m")):
         ax.axhline(riding[key], color="m", ls=":", lw=1.0, label="riding on the OI")
+    # Head room for the legend above the riding line.
+    axes[2].set_ylim(0.0, 1.5 * max(riding["min_distance_to_peak_m"], axes[2].get_ylim()[1]))
     axes[0].legend(fontsize=7)
-    axes[2].legend(fontsize=7, loc="center right")
+    axes[2].legend(fontsize=7, loc="upper right")
     paths += F.save_figure(fig2, out_dir / "control_authority_metrics")
     return [p.name for p in paths]
 
