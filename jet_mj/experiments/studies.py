@@ -41,7 +41,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field, replace
 from multiprocessing import get_context
 from pathlib import Path
@@ -616,9 +616,10 @@ def _pool_map(fn: Callable[[Any], Any], items: Sequence[Any], workers: int,
                 progress(k + 1, len(items))
         return out
     with ProcessPoolExecutor(min(workers, len(items)), mp_context=get_context("spawn")) as pool:
-        futures = [pool.submit(fn, item) for item in items]
-        for done, (k, fut) in enumerate(zip(range(len(items)), futures, strict=True), 1):
-            out[k] = fut.result()
+        index = {pool.submit(fn, item): k for k, item in enumerate(items)}
+        # Counted as they finish, so one slow run does not hold the progress bar.
+        for done, fut in enumerate(as_completed(index), 1):
+            out[index[fut]] = fut.result()
             if progress is not None:
                 progress(done, len(items))
     return out
