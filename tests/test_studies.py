@@ -250,7 +250,7 @@ def test_control_authority_quick(tmp_path):
     assert set(doc["claims"]) == {"mean_distance_grows_with_authority",
                                   "mass_swept_grows_with_authority", "visits_peak_in_every_run"}
     assert doc["prior_total_mass_on_grid"] == pytest.approx(1.0, abs=1e-3)
-    assert all(r["peak_belief_density_initial_m2"] > r["mean_belief_density_at_closest_m2"] > 0
+    assert all(r["peak_belief_density_initial_m2"] > r["mean_belief_density_m2"] == 1 / 144
                for r in doc["runs"])
     riding = doc["riding_reference"]
     assert 0.0 < riding["prior_mass_swept"] < 1.0 and 0.0 <= riding["peak_mass_swept"] < 1.0
@@ -361,7 +361,7 @@ def test_control_authority_what_holds(authority_doc: dict) -> None:
     # there is below the arena's mean (measured on 9 of 10 seeds, median 0.13 of it;
     # at least 9 of 10 is a one-sided sign test at 5 %, P = 11/1024).
     slow = [r for r in doc["seed_runs"] if r["excess_authority_m_s"] == 0.3]
-    depleted = [r["peak_belief_density_at_closest_m2"] < r["mean_belief_density_at_closest_m2"]
+    depleted = [r["peak_belief_density_at_closest_m2"] < r["mean_belief_density_m2"]
                 for r in slow]
     assert sum(depleted) >= 9, [(r["seed"], r["peak_belief_density_at_closest_m2"])
                                 for r in slow]

@@ -772,13 +772,11 @@ class _PlanRecorder:
     Implements :class:`jet_mj.record.snapshot.Recorder`; snapshots at the
     requested times are kept whole (for the study-2 figure). With ``probe_xy``
     it also keeps, at every step, the untracked belief's density at those points
-    (``untracked_scale * untracked.pdf``, m^-2) and its mean over the arena
-    (``bounds``, on a grid of 0.25 m cells).
+    (``untracked_scale * untracked.pdf``, m^-2).
     """
 
     def __init__(self, keep_at_s: Sequence[float] = (), dt_s: float = 0.1,
-                 probe_xy: Sequence[Sequence[float]] = (),
-                 bounds: Sequence[float] = (0.0, 1.0, 0.0, 1.0)) -> None:
+                 probe_xy: Sequence[Sequence[float]] = ()) -> None:
         self.t_s: list[float] = []
         self.plans: list[list[tuple[np.ndarray, np.ndarray]]] = []
         self.roles: list[tuple[str, ...]] = []
@@ -790,12 +788,7 @@ class _PlanRecorder:
         self._keep = tuple(float(t) for t in keep_at_s)
         self._half = 0.5 * dt_s
         self._probe = np.asarray(probe_xy, dtype=float).reshape(-1, 2)
-        xmin, xmax, ymin, ymax = bounds
-        gx, gy = np.meshgrid(np.arange(xmin + 0.125, xmax, 0.25),
-                             np.arange(ymin + 0.125, ymax, 0.25))
-        self._grid = np.column_stack([gx.ravel(), gy.ravel()])
         self.probe_density: list[np.ndarray] = []
-        self.mean_density: list[float] = []
 
     def log_step(self, snapshot: Any) -> None:
         t = float(snapshot.t_s)
@@ -809,9 +802,8 @@ class _PlanRecorder:
         self.tracks.append([(int(tr.id), np.array(tr.mean[:2])) for tr in snapshot.tracks])
         self.targets_true.append(np.array(snapshot.target_states_true[:, :2]))
         if len(self._probe):
-            scale, pdf = snapshot.untracked_scale, snapshot.untracked.pdf
-            self.probe_density.append(scale * pdf(self._probe))
-            self.mean_density.append(float(scale * np.mean(pdf(self._grid))))
+            self.probe_density.append(snapshot.untracked_scale
+                                      * snapshot.untracked.pdf(self._probe))
         for tk in self._keep:
             if abs(t - tk) < self._half and tk not in self.kept:
                 self.kept[tk] = snapshot
@@ -831,8 +823,7 @@ def _run_recorded_episode(spec: _EpisodeSpec) -> dict[str, Any]:
     from jet_mj.episode import run_episode
 
     scenario = load_scenario(spec.scenario, list(spec.overrides))
-    rec = _PlanRecorder(spec.keep_snapshots_at_s, scenario.planner.dt_s, spec.probe_xy,
-                        scenario.arena.bounds)
+    rec = _PlanRecorder(spec.keep_snapshots_at_s, scenario.planner.dt_s, spec.probe_xy)
     result = run_episode(scenario, recorders=[rec])
     return {"result": result, "recorder": rec}
 
@@ -934,12 +925,16 @@ def _authority_metrics(res: Any, rec: _PlanRecorder, excess: float, oi_speed: fl
     d_peak = np.hypot(*(rxy - peak_xy).T)
     k_peak = int(np.argmin(d_peak))
     # The belief the planner saw at the peak when the robot came closest: what was left
-    # there to draw it in (the recorder logs every planning step, at t_s).
+    # there to draw it in (the recorder logs every planning step, at t_s). The belief is
+    # a pdf with unit mass in the free arena, so its mean there is 1 / free area.
     j = int(np.argmin(np.abs(np.asarray(rec.t_s) - t[k_peak]))) if rec.probe_density else None
+    xmin, xmax, ymin, ymax = sc.arena.bounds
+    free_m2 = (xmax - xmin) * (ymax - ymin) - sum(4.0 * ob.half_size_m[0] * ob.half_size_m[1]
+                                                  for ob in sc.obstacles)
     probe = {} if j is None else {
         "peak_belief_density_initial_m2": float(rec.probe_density[0][0]),
         "peak_belief_density_at_closest_m2": float(rec.probe_density[j][0]),
-        "mean_belief_density_at_closest_m2": float(rec.mean_density[j])}
+        "mean_belief_density_m2": 1.0 / free_m2}
     plans = [(rec.t_s[k], rec.plans[k][0][0], rec.plans[k][0][1]) for k in range(len(rec.t_s))]
     gaps = planned_realised_gap(plans, t, rxy)
     every = max(1, int(round(params.plan_every_s / sc.planner.dt_s)))
@@ -1209,8 +1204,8 @@ def control_authority_study(params: ControlAuthorityParams | None = None, *,
                                                  "peak (expected OIs per m^2) at the "
                                                  "planning step nearest the robot's "
                                                  "closest approach; _initial_ at t = 0, and "
-                                                 "mean_belief_density_at_closest_m2 its "
-                                                 "mean over the arena then (0.25 m grid)",
+                                                 "mean_belief_density_m2 its mean over the "
+                                                 "free arena (1 / area: a pdf of unit mass)",
             "riding_reference": "the same measures for a sensor carried along the OI's "
                                 "untouched path, facing along it, scanning every dt: what "
                                 "tracking alone sees (riding_reference())",
@@ -1249,7 +1244,7 @@ def control_authority_study(params: ControlAuthorityParams | None = None, *,
 _SEED_RUN_KEYS = ("seed", "excess_authority_m_s", "mean_distance_to_oi_path_m",
                   "prior_mass_swept", "peak_mass_swept", "min_distance_to_peak_m",
                   "visits_peak", "peak_belief_density_initial_m2",
-                  "peak_belief_density_at_closest_m2", "mean_belief_density_at_closest_m2",
+                  "peak_belief_density_at_closest_m2", "mean_belief_density_m2",
                   "planned_realised_gap_m", "reference_gap_m", "oi_path_crossings")
 
 
