@@ -111,6 +111,23 @@ def test_only_solid_targets_get_a_path_keep_out(solid: bool) -> None:
         assert keepout is None
 
 
+def test_track_walls_reaches_the_track_filters() -> None:
+    """``estimation.track_walls`` gives the tracks the arena shrunk by the OI radius."""
+    from jet_mj.belief.team_belief import TeamBelief
+    from jet_mj.sensing.detector import DetectionModel
+
+    for flag, box in (("false", None), ("true", (-5.85, 5.85, -5.85, 5.85))):
+        s = load_scenario("paper-single", [f"estimation.track_walls={flag}"])
+        s = resolve(s, np.random.default_rng(0))
+        belief = TeamBelief(s, DetectionModel.from_config(s.sensor))
+        assert belief.tracks.params.filter.wall_box_m == box
+        (track,) = belief.tracks.tracks  # paper-single's OI starts tracked
+        assert track.filter.params.wall_box_m == box
+    assert load_scenario("paper-multi").estimation.track_walls is False
+    with pytest.raises(ScenarioError, match=r"estimation\.track_walls"):
+        load_scenario("paper-multi", ["estimation.track_walls=2"])
+
+
 def test_assignment_cost_reaches_the_planner() -> None:
     from jet_mj.planning.jet import JetPlanner
 

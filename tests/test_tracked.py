@@ -17,6 +17,7 @@ from jet_mj.belief.tracked import (
     TrackFilterParams,
     TrackStatus,
     _cv_matrices,
+    reflect_at_walls,
     rotation,
     rotation_derivative,
     world_measurement,
@@ -119,6 +120,54 @@ def test_params_validation_names_field():
         TrackFilterParams(accel_noise_q=-1.0)
     with pytest.raises(ValueError, match="initial_velocity_std_m_s"):
         TrackFilterParams(initial_velocity_std_m_s=0.0)
+
+
+def test_wall_box_validation_names_field():
+    for box in [(1.0, 0.0, 0.0, 1.0), (0.0, 1.0, 0.0), (0.0, math.inf, 0.0, 1.0)]:
+        with pytest.raises(ValueError, match="wall_box_m"):
+            TrackFilterParams(wall_box_m=box)
+
+
+def test_reflect_at_walls_by_hand():
+    # 0.1 m past the east wall at x = 5.85, moving east: back to 5.75, moving west.
+    mean = np.array([5.95, 1.0, 0.5, 0.2])
+    a = np.arange(16.0).reshape(4, 4)
+    cov = a @ a.T + np.eye(4)
+    x, P = reflect_at_walls(mean, cov, (-5.85, 5.85, -5.85, 5.85))
+    np.testing.assert_allclose(x, [5.75, 1.0, -0.5, 0.2], atol=1e-15)
+    J = np.diag([-1.0, 1.0, -1.0, 1.0])
+    np.testing.assert_array_equal(P, J @ cov @ J.T)
+    assert P[0, 2] == cov[0, 2] and P[0, 1] == -cov[0, 1]  # same-axis terms keep their sign
+    inside = np.array([0.0, 0.0, 0.5, 0.5])
+    x, P = reflect_at_walls(inside, cov, (-5.85, 5.85, -5.85, 5.85))
+    np.testing.assert_array_equal(x, inside)
+    np.testing.assert_array_equal(P, cov)
+    # Both walls of a corner at once, and a state too far out to fold is clipped.
+    x, _ = reflect_at_walls(np.array([-6.0, -9.0, -0.3, -0.4]), cov, (-5.85, 5.85, -5.85, 5.85))
+    np.testing.assert_allclose(x, [-5.7, -2.7, 0.3, 0.4], atol=1e-12)
+    x, _ = reflect_at_walls(np.array([20.0, 0.0, 1.0, 0.0]), cov, (-1.0, 1.0, -1.0, 1.0))
+    assert x[0] == -1.0 and x[2] == -1.0
+
+
+def test_track_with_walls_bounces_and_matches_its_prediction():
+    """A track heading east at 0.5 m/s from x = 5.6 is, after 1 s, back at 5.6 heading
+    west (0.25 m to the wall at 5.85 and 0.25 m back); without the box it runs on to
+    6.1. The filter's covariance stays symmetric positive definite."""
+    box = (-5.85, 5.85, -5.85, 5.85)
+    start = np.array([5.6, 0.0, 0.5, 0.0])
+    cov = np.diag([0.01, 0.01, 0.01, 0.01])
+    free = TrackedTarget(start, cov, TrackFilterParams(accel_noise_q=0.01))
+    walled = TrackedTarget(start, cov, TrackFilterParams(accel_noise_q=0.01, wall_box_m=box))
+    ahead = walled.predicted(0.8)
+    for _ in range(10):
+        free.predict(0.1)
+        walled.predict(0.1)
+    assert free.mean[0] == pytest.approx(6.1)
+    np.testing.assert_allclose(walled.mean, [5.6, 0.0, -0.5, 0.0], atol=1e-12)
+    assert np.all(np.linalg.eigvalsh(walled.cov) > 0)
+    np.testing.assert_array_equal(walled.cov, walled.cov.T)
+    # predicted() folds the same way (0.15 m past the wall after 0.8 s).
+    np.testing.assert_allclose(ahead[0], [5.7, 0.0, -0.5, 0.0], atol=1e-12)
 
 
 def test_cv_is_the_truth_model():

@@ -155,8 +155,14 @@ class TeamBelief:
         # The robots start at rest; odometry keeps the latest measured rates.
         self.wheel_speeds_rad_s = np.zeros((len(self.localizers), 2))
         self._fixes = FixSchedule(est.fix_rate_hz)
+        box = None
+        if est.track_walls:
+            r = scenario.targets.radius_m
+            xmin, xmax, ymin, ymax = scenario.arena.bounds
+            box = (xmin + r, xmax - r, ymin + r, ymax - r)
         self.tracks = TrackManager(TrackManagerParams(
-            filter=TrackFilterParams(accel_noise_q=scenario.targets.accel_noise_q),
+            filter=TrackFilterParams(accel_noise_q=scenario.targets.accel_noise_q,
+                                     wall_box_m=box),
             clutter=scenario.sensor.clutter_rate > 0,
             loss_threshold_m2=est.loss_threshold_m2, loss_timeout_s=est.loss_timeout_s))
         self.untracked = UntrackedBelief(

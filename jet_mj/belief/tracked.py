@@ -169,10 +169,15 @@ class TrackFilterParams:
     initial_velocity_std_m_s : per-axis std of the velocity prior at the first
         detection, m/s (one position fix says nothing about velocity; OIs move
         at up to 0.5 m/s, so a zero-mean prior with std ~0.3 m/s covers them).
+    wall_box_m : ``(xmin, xmax, ymin, ymax)`` the OI's centre stays in (the arena
+        shrunk by the OI's radius), m. With it, a prediction that leaves the box
+        is reflected back, as the OIs bounce off the walls (:func:`reflect_at_walls`).
+        ``None`` (default) is the paper's unbounded CV model.
     """
 
     accel_noise_q: float = 0.05
     initial_velocity_std_m_s: float = 0.3
+    wall_box_m: tuple[float, float, float, float] | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.accel_noise_q) and self.accel_noise_q >= 0.0):
@@ -180,6 +185,40 @@ class TrackFilterParams:
         v = self.initial_velocity_std_m_s
         if not (math.isfinite(v) and v > 0.0):
             raise ValueError(f"initial_velocity_std_m_s = {v!r}: must be finite and > 0")
+        box = self.wall_box_m
+        if box is not None and not (len(box) == 4 and all(math.isfinite(b) for b in box)
+                                    and box[0] < box[1] and box[2] < box[3]):
+            raise ValueError(f"wall_box_m = {box!r}: need finite (xmin, xmax, ymin, ymax) "
+                             "with xmin < xmax and ymin < ymax")
+
+
+def reflect_at_walls(mean: np.ndarray, cov: np.ndarray,
+                     box: tuple[float, float, float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """Fold a CV state that has left ``box`` back in, as a specular wall bounce.
+
+    Per axis beyond a wall at ``w``: ``p <- 2 w - p`` and ``v <- -v``. The map is
+    linear with Jacobian ``J = diag(+-1)`` (-1 on that axis' position and
+    velocity), so ``Sigma <- J Sigma J'``: the signs of their rows and columns
+    flip. One fold per axis suffices while an OI moves less than the box's width
+    in one step; a state still outside after it is clipped to the wall.
+
+    Returns
+    -------
+    New ``(mean, cov)``; the inputs are not changed.
+    """
+    x = np.array(mean, dtype=float)
+    P = np.array(cov, dtype=float)
+    for ax in (0, 1):
+        lo, hi = box[2 * ax], box[2 * ax + 1]
+        if lo <= x[ax] <= hi:
+            continue
+        wall = hi if x[ax] > hi else lo
+        x[ax] = min(max(2.0 * wall - x[ax], lo), hi)
+        x[ax + 2] = -x[ax + 2]
+        sign = np.ones(STATE_DIM)
+        sign[[ax, ax + 2]] = -1.0
+        P = sign[:, None] * P * sign[None, :]
+    return x, P
 
 
 def _check_measurement(z_world_m: np.ndarray, R_world_m2: np.ndarray) -> tuple[
@@ -238,6 +277,9 @@ class TrackedTarget:
             return
         F, Q = _cv_matrices(self.params.accel_noise_q, dt_s)
         self.kf.predict(F=F, Q=Q)
+        if self.params.wall_box_m is not None:
+            self.kf.x, self.kf.P = reflect_at_walls(self.kf.x, self.kf.P,
+                                                    self.params.wall_box_m)
         self._symmetrise()
 
     def update(self, z_world_m: np.ndarray, R_world_m2: np.ndarray) -> None:
@@ -283,7 +325,10 @@ class TrackedTarget:
             return self.mean, self.cov
         F, Q = _cv_matrices(self.params.accel_noise_q, horizon_s)
         P = F @ self.kf.P @ F.T + Q
-        return F @ self.mean, 0.5 * (P + P.T)
+        x = F @ self.mean
+        if self.params.wall_box_m is not None:
+            x, P = reflect_at_walls(x, P, self.params.wall_box_m)
+        return x, 0.5 * (P + P.T)
 
     def innovation(self, z_world_m: np.ndarray, R_world_m2: np.ndarray) -> tuple[
             np.ndarray, np.ndarray]:
