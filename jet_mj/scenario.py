@@ -407,6 +407,8 @@ class EstimationConfig:
         arena walls (shrunk by ``targets.radius_m``), as the OIs bounce off them;
         false (default) is the paper's unbounded constant-velocity model, whose
         tracks run on through a wall after a bounce (docs/studies.md, study 2).
+        The planner's own predictions to the horizon end (assignment, NBV) stay
+        unbounded either way.
     """
 
     wheel_speed_noise_std_rad_s: float = 0.2

@@ -1201,7 +1201,7 @@ def control_authority_study(params: ControlAuthorityParams | None = None, *,
             "visits_peak": "min over time of |robot - prior peak| <= peak_visit_radius_m; the "
                            "peak is the prior density's maximum on the grid",
             "peak_belief_density_at_closest_m2": "the untracked belief's density at the "
-                                                 "peak (expected OIs per m^2) at the "
+                                                 "peak (m^-2, a pdf of unit mass) at the "
                                                  "planning step nearest the robot's "
                                                  "closest approach; _initial_ at t = 0, and "
                                                  "mean_belief_density_m2 its mean over the "
