@@ -1044,8 +1044,6 @@ def _beyond_riding(seed_runs: Sequence[dict[str, Any]], levels: Sequence[float],
     ``min_distance_to_peak_m`` if the robot comes closer (the same test on the
     baseline minus the robot). With one seed, or no spread, the sign decides.
     """
-    from scipy.stats import t as student_t
-
     out: dict[str, Any] = {}
     for a in levels:
         rows = [r for r in seed_runs if r["excess_authority_m_s"] == a]
@@ -1053,14 +1051,11 @@ def _beyond_riding(seed_runs: Sequence[dict[str, Any]], levels: Sequence[float],
         for key, sign in (("prior_mass_swept", 1.0), ("peak_mass_swept", 1.0),
                           ("min_distance_to_peak_m", -1.0)):
             d = sign * (np.array([r[key] for r in rows], dtype=float) - reference[key])
-            n = len(d)
-            se = float(d.std(ddof=1) / math.sqrt(n)) if n > 1 else 0.0
-            t_crit = float(student_t.ppf(0.95, n - 1)) if n > 1 else None
-            beats = bool(d.mean() / se > t_crit) if se else bool(d.mean() > 0)
+            se, _, _, beats = _mean_exceeds_zero(d)
             entry[key] = {"robot_mean": float(np.mean([r[key] for r in rows])),
                           "riding": float(reference[key]), "advantage_mean": float(d.mean()),
-                          "standard_error": se if n > 1 else None,
-                          "seeds_better": int(np.sum(d > 0)), "beats_riding": beats}
+                          "standard_error": se, "seeds_better": int(np.sum(d > 0)),
+                          "beats_riding": beats}
         out[str(a)] = entry
     return out
 
@@ -1258,26 +1253,36 @@ def _paired_steps(seed_runs: Sequence[dict[str, Any]], levels: Sequence[float],
     seed, or differences all equal, there is no spread, and a step grows if its mean
     difference is positive.
     """
-    from scipy.stats import t as student_t
-
     value = {(r["excess_authority_m_s"], r["seed"]): r[key] for r in seed_runs}
     seeds = sorted({r["seed"] for r in seed_runs})
     out = []
     ordered = sorted(levels)
     for a, b in zip(ordered, ordered[1:], strict=False):
         d = np.array([value[(b, s)] - value[(a, s)] for s in seeds], dtype=float)
-        n = len(d)
-        se = float(d.std(ddof=1) / math.sqrt(n)) if n > 1 else None
-        t_crit = float(student_t.ppf(0.95, n - 1)) if n > 1 else None
-        if not se:  # one seed, or identical differences: no spread, the sign decides
-            grows, t_stat = bool(d.mean() > 0), None
-        else:
-            t_stat = float(d.mean() / se)
-            grows = bool(t_stat > t_crit)
+        se, t_stat, t_crit, grows = _mean_exceeds_zero(d)
         out.append({"from_m_s": a, "to_m_s": b, "mean_difference": float(d.mean()),
                     "standard_error": se, "t": t_stat, "t_critical_95": t_crit,
                     "seeds_up": int(np.sum(d > 0)), "grows": grows})
     return out
+
+
+def _mean_exceeds_zero(d: np.ndarray) -> tuple[float | None, float | None, float | None, bool]:
+    """One-sided t-test at 5 % that the mean of the per-seed values ``d`` is positive.
+
+    Returns
+    -------
+    (standard error, t, t_{0.95, n-1}, verdict). With one value, or all equal, there is
+    no spread: the errors and t are None (t_crit too for one value) and the sign decides.
+    """
+    from scipy.stats import t as student_t
+
+    n = len(d)
+    se = float(d.std(ddof=1) / math.sqrt(n)) if n > 1 else None
+    t_crit = float(student_t.ppf(0.95, n - 1)) if n > 1 else None
+    if not se:
+        return se, None, t_crit, bool(d.mean() > 0)
+    t_stat = float(d.mean() / se)
+    return se, t_stat, t_crit, bool(t_stat > t_crit)
 
 
 def _by_authority(seed_runs: Sequence[dict[str, Any]], levels: Sequence[float]
