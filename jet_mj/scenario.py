@@ -403,12 +403,12 @@ class EstimationConfig:
     untracked_max_components : size of the untracked-OI mixture.
     untracked_diffusion_m2_s : random-walk variance rate of an untracked OI's
         position per axis, m^2/s (the belief has no velocity state).
-    track_walls : if true, each track's Kalman prediction is reflected at the
-        arena walls (shrunk by ``targets.radius_m``), as the OIs bounce off them;
-        false (default) is the paper's unbounded constant-velocity model, whose
-        tracks run on through a wall after a bounce (docs/studies.md, study 2).
-        The planner's own predictions to the horizon end (assignment, NBV) stay
-        unbounded either way.
+    track_walls : if true (default), each track's Kalman prediction is reflected
+        at the arena walls (shrunk by ``targets.radius_m``), as the OIs bounce off
+        them. False is the paper's unbounded constant-velocity model, whose tracks
+        run on through a wall after a bounce, until a duplicate track is confirmed
+        on the same OI (docs/studies.md, study 2). The planner's own predictions to
+        the horizon end (assignment, NBV) stay unbounded either way.
     """
 
     wheel_speed_noise_std_rad_s: float = 0.2
@@ -420,7 +420,7 @@ class EstimationConfig:
     loss_timeout_s: float = 10.0
     untracked_max_components: int = 64
     untracked_diffusion_m2_s: float = 0.1
-    track_walls: bool = False
+    track_walls: bool = True
 
     def __post_init__(self) -> None:
         _positive("estimation.wheel_speed_noise_std_rad_s", self.wheel_speed_noise_std_rad_s)

@@ -123,7 +123,7 @@ def test_track_walls_reaches_the_track_filters() -> None:
         assert belief.tracks.params.filter.wall_box_m == box
         (track,) = belief.tracks.tracks  # paper-single's OI starts tracked
         assert track.filter.params.wall_box_m == box
-    assert load_scenario("paper-multi").estimation.track_walls is False
+    assert load_scenario("paper-multi").estimation.track_walls is True
     with pytest.raises(ScenarioError, match=r"estimation\.track_walls"):
         load_scenario("paper-multi", ["estimation.track_walls=2"])
 
