@@ -48,7 +48,8 @@ with other jobs, so every figure carries the load average seen while it ran.
    recorder, and with the video recorder; once more with the path OCP's
    derivative functions interpreted instead of compiled (:mod:`jet_mj.codegen`).
    Every run's metrics digest is checked against the pre-optimisation run
-   (``episode.results_unchanged``, :data:`REFERENCE_DIGESTS`).
+   (``episode.results_unchanged``, :data:`REFERENCE_DIGESTS`); these episodes
+   run in that run's configuration (:data:`REFERENCE_OVERRIDES`).
 5. **Monte Carlo scaling** (``montecarlo``): the same 8 runs of 20 s with 1
    and 2 worker processes, and the fixed start-up of one spawned worker
    (imports and the planner's first build), which short runs cannot amortise.
@@ -110,6 +111,12 @@ NULLABLE_KEYS = ("path_ocp.drake_snopt_median_ms",)
 # Change an entry only with a change that is meant to alter results, and say why in
 # BENCHMARKS.md.
 REFERENCE_DIGESTS: dict[float, str] = {1.0: "469732415e95bb01", 60.0: "08d5bb5606f33471"}
+# The configuration those digests were measured in. Wall-aware tracks became the default
+# after them (estimation.track_walls, fourteenth session), an intended change of results,
+# not an optimisation; the bench's episodes keep the reference's estimator so that the
+# check still compares with the code before any optimisation (BENCHMARKS.md). The
+# reflection costs a few comparisons per track and step, nothing next to a path solve.
+REFERENCE_OVERRIDES: tuple[str, ...] = ("estimation.track_walls=false",)
 
 # Processes for the path solves of the bench's pooled episode (the machine's 2 cores).
 # The goals are judged on the default, serial episode; the pooled one is reported beside.
@@ -1214,7 +1221,7 @@ def _bench_episode(cfg: BenchConfig, progress: Callable[[str], None]) -> dict[st
     from jet_mj.scenario import dump_scenario, load_scenario, resolve
 
     def scenario_for(duration: float) -> Any:
-        s = load_scenario("paper-multi", [f"duration_s={duration}"])
+        s = load_scenario("paper-multi", [f"duration_s={duration}", *REFERENCE_OVERRIDES])
         return resolve(s, spawn_rngs(s.seed)["scenario"])
 
     def run(scenario: Any, make: Callable[[Path], Any] | None, tmp: Path,
@@ -1250,7 +1257,8 @@ def _bench_episode(cfg: BenchConfig, progress: Callable[[str], None]) -> dict[st
             row["output_mb"] = sum(p.stat().st_size for p in files) / 2**20
         return row
 
-    out: dict[str, Any] = {"scenario": "paper-multi", "duration_s": cfg.episode_s}
+    out: dict[str, Any] = {"scenario": "paper-multi", "duration_s": cfg.episode_s,
+                           "overrides": list(REFERENCE_OVERRIDES)}
     with tempfile.TemporaryDirectory(prefix="jet-mj-bench-") as tmp_s:
         tmp = Path(tmp_s)
         scenario = scenario_for(cfg.episode_s)
