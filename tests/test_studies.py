@@ -337,8 +337,8 @@ def test_control_authority_what_holds(authority_doc: dict) -> None:
     """What study 1 does reproduce (docs/studies.md), so that a regression shows.
 
     The distance to the OI's path and the mass swept grow at both steps
-    (one-sided paired t-tests at 5 %, ``_paired_steps``; measured t = 3.6 and
-    13.4 for the distance, 2.6 and 10.2 for the mass, docs/studies.md). And the
+    (one-sided paired t-tests at 5 %, ``_paired_steps``; measured t = 3.2 and
+    13.5 for the distance, 4.3 and 12.9 for the mass, docs/studies.md). And the
     2.3 m/s robot flies its plans: its controller reference gap stays below
     0.1 m on every seed (measured 0.016 to 0.021 m; 0.6 m without the path
     OCP's dynamic limits, when turns lifted a wheel, and 0.104 m on seed 7 with
@@ -347,8 +347,8 @@ def test_control_authority_what_holds(authority_doc: dict) -> None:
     And at every authority the robot explores beyond what tracking alone gives:
     against a sensor riding on the OI's path (``riding_reference``), it sweeps
     more prior mass and more of the peak's, and comes closer to the peak
-    (one-sided t-tests at 5 % over the seeds, ``_beyond_riding``; the weakest, the
-    peak's mass at 0.3 m/s, measured 0.817 against 0.729, t = 4.9).
+    (one-sided t-tests at 5 % over the seeds, ``_beyond_riding``; measured better on
+    every seed; at 0.3 m/s the prior's mass 0.491 against 0.426).
     """
     doc = authority_doc
     steps = doc["authority_steps"]
@@ -358,7 +358,7 @@ def test_control_authority_what_holds(authority_doc: dict) -> None:
     assert len(beyond) == 3 and all(len(e) == 3 for e in beyond.values()), beyond
     assert all(m["beats_riding"] for e in beyond.values() for m in e.values()), beyond
     # Why the 0.3 m/s robot stops short of the peak: when it is nearest, the belief
-    # there is below the arena's mean (measured on 9 of 10 seeds, median 0.13 of it;
+    # there is below the arena's mean (measured on 10 of 10 seeds, median 0.09 of it;
     # at least 9 of 10 is a one-sided sign test at 5 %, P = 11/1024).
     slow = [r for r in doc["seed_runs"] if r["excess_authority_m_s"] == 0.3]
     depleted = [r["peak_belief_density_at_closest_m2"] < r["mean_belief_density_m2"]
@@ -376,7 +376,7 @@ def test_control_authority_what_holds(authority_doc: dict) -> None:
     "known disagreement with the paper's Fig. SingleRobot (docs/studies.md, measured 60 s "
     "runs, seeds 0-9, point bodies, with the path OCP's dynamic limits): the mean distance "
     "to the OI path and the prior mass swept grow with authority, but the robot visits the "
-    "peak in only 0, 2 and 10 of 10 runs at 0.3 / 0.8 / 2.3 m/s"))
+    "peak in only 0, 5 and 10 of 10 runs at 0.3 / 0.8 / 2.3 m/s"))
 def test_control_authority_full_claims(authority_doc: dict) -> None:
     """The paper's claims, judged over seeds (one run per level flips with noise)."""
     doc = authority_doc
@@ -411,13 +411,13 @@ def test_multi_full(multi_doc: dict) -> None:
 
 
 @pytest.mark.slow
-# strict: the run is seeded and deterministic, so a pass means docs/studies.md is stale.
-@pytest.mark.xfail(strict=True, reason=(
-    "known disagreement with the paper's Fig. MultiRob (all three OIs tracked by t = 8 s): "
-    "on seed 0 with the NBV look-ahead and the keep-out slot fix, OIs 0 and 1 are found at "
-    "20.2 s and 8.9 s and OI 2 not within the 40 s (before them: 20.8 / 10.2 / 31.1 s); "
-    "docs/studies.md"))
 def test_multi_finds_every_oi(multi_doc: dict) -> None:
+    """Every OI is found within the 40 s (measured 20.2 / 8.9 / 26.6 s, docs/studies.md).
+
+    Not by the paper's 8 s. With the paper's unbounded tracks
+    (``estimation.track_walls=false``) OI 2 is never found on this seed: a track
+    that ran through a wall left the team counting no OI untracked.
+    """
     assert all(t is not None for t in multi_doc["discovery_time_s"]), \
         multi_doc["discovery_time_s"]
 
