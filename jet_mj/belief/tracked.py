@@ -16,6 +16,12 @@ arranged for the state order (px, py, vx, vy); the matrices come from
 :class:`jet_mj.targets.ConstantVelocityModel`, the same object that drives the
 simulated OIs.
 
+The OIs bounce off the arena's walls, so with ``TrackFilterParams.wall_box_m``
+(``estimation.track_walls``, the default since the fourteenth session) every
+prediction that leaves the box is folded back in (:func:`reflect_at_walls`).
+Without it (the paper's model) a track runs on through the wall after a bounce,
+and a second track may be confirmed on the same OI (docs/studies.md, study 2).
+
 The measurement is the OI's world-frame position, ``z_world = H a + v`` with
 ``H = [I_2 0]``. A camera measures the OI relative to the robot, so the
 world-frame noise includes the robot pose uncertainty; see
