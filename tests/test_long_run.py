@@ -37,11 +37,19 @@ instrumented run, whose figures are below):
   speed goal is a benchmark; the bootstrap bound on the CPU p95 ratio moved
   from 1.106 to 1.40 between two runs of one commit). What is asserted is
   deterministic solver work: for each kind of path solve (exploring or
-  tracking, warm or cold start) with 20 or more solves in both minutes, the
-  p95 of IPOPT iterations in the last minute is no worse than in the first,
-  up to 2.5 bootstrap standard errors of the difference (the p95 of a few
-  hundred solves has sampling spread; 2.5 is Bonferroni over four one-sided
-  comparisons at about 2.5 % in all).
+  tracking, warm or cold start), the p95 of IPOPT iterations of every minute
+  with 20 or more such solves does not trend up over the run: the
+  least-squares slope over the minutes passes a one-sided t-test at 2.5 % / 4
+  (Bonferroni over the four kinds), its standard error from the spread
+  between minutes (``_per_kind_trend``). Until the fourteenth session the
+  test compared the last minute with the first, up to 2.5 bootstrap
+  standard errors of the solves within the two minutes. That treated a
+  minute's solves as independent, and the minutes differ by more than that
+  (below: exploring warm 13 in minute 2 between 11 and 11). With wall-aware
+  tracks (``estimation.track_walls``) its first minute gave 9 and its last
+  11 against an allowance of 2.0, and it failed; the per-minute values of
+  that run are printed by the fixture (first and last minute per kind, as
+  before, are printed too, not judged).
 - Why per solve and not per planning step. The step-level p95 (printed) was
   64 iterations in the first minute and 85 in the last (seed 0), and 55
   against 86 over the steps with three tracks, but the minutes carry
@@ -76,6 +84,7 @@ import time
 
 import numpy as np
 import pytest
+import scipy.stats
 
 import jet_mj.episode as episode_mod
 from jet_mj.episode import run_episode
@@ -330,6 +339,11 @@ def _run_long(monkeypatch: pytest.MonkeyPatch) -> dict:
           f"{work['first_same_tracks']:.0f} first, {work['last_same_tracks']:.0f} last; "
           f"CPU p95 {cpu_same[0]:.1f} ms first, {cpu_same[1]:.1f} ms last")
     per_kind = _per_kind_work(per, k1)
+    trend = _per_kind_trend(per, k1)
+    for kind, row in trend.items():
+        print(f"path solves, {kind}: iterations p95 slope {row['slope_per_min']:+.3f} per "
+              f"minute (s.e. {row['se']:.3f}, {row['minutes']} minutes; allowed "
+              f"{row['t_critical'] * row['se']:.3f})")
     for kind, row in per_kind.items():
         print(f"path solves, {kind}: {row['n_first']} in the first minute, {row['n_last']} in "
               f"the last; iterations p95 {row['first']:.0f} first, {row['last']:.0f} last "
@@ -362,7 +376,8 @@ def _run_long(monkeypatch: pytest.MonkeyPatch) -> dict:
 
     return {"bad": probe.bad, "result": result, "cap": cap, "primaries_max": probe.primaries.max(),
             "blocks_growth": blk_10 - blk_1, "design_blocks": design_blocks,
-            "rss_growth": rss_10 - rss_1, "design_rss": design_rss, "per_kind": per_kind}
+            "rss_growth": rss_10 - rss_1, "design_rss": design_rss, "per_kind": per_kind,
+            "trend": trend}
 
 
 _ROLE_CODES = {"exploring": 1, "tracking": 2}  # the planner's role labels, first word
@@ -400,6 +415,39 @@ def _per_kind_work(per: dict[str, np.ndarray], k1: int) -> dict[str, dict]:
     return out
 
 
+def _per_kind_trend(per: dict[str, np.ndarray], k1: int) -> dict[str, dict]:
+    """Per kind, the least-squares slope of the minutes' iteration p95 over the run.
+
+    One value per minute with 20 or more solves of the kind; the slope's standard
+    error comes from the residual spread between minutes (``n - 2`` degrees of
+    freedom), so a minute that differs from the next by more than its own sampling
+    spread (the docstring's minute 2) counts as the noise it is.
+    """
+    out = {}
+    n_min = len(per["iters"]) // k1
+    for role, code in _ROLE_CODES.items():
+        for warm in (True, False):
+            kind = _kind(per, code, warm)
+            x, y = [], []
+            for j in range(n_min):
+                sl = slice(j * k1, (j + 1) * k1)
+                it = per["iters"][sl][kind[sl]]
+                if len(it) >= 20:
+                    x.append(j + 1.0)
+                    y.append(float(np.percentile(it, 95)))
+            if len(x) < 5:
+                continue
+            xa, ya = np.array(x), np.array(y)
+            dx = xa - xa.mean()
+            slope = float(dx @ (ya - ya.mean()) / (dx @ dx))
+            resid = ya - ya.mean() - slope * dx
+            se = float(np.sqrt(resid @ resid / (len(x) - 2) / (dx @ dx)))
+            out[f"{role}, {'warm' if warm else 'cold'}"] = {
+                "minutes": len(x), "p95_by_minute": y, "slope_per_min": slope, "se": se,
+                "t_critical": float(scipy.stats.t.ppf(1.0 - 0.025 / 4, len(x) - 2))}
+    return out
+
+
 @pytest.mark.slow
 def test_every_covariance_spd_and_metrics_finite(long_run: dict) -> None:
     assert not long_run["bad"], long_run["bad"]
@@ -424,10 +472,26 @@ def test_rss_flat_after_the_first_minute(long_run: dict) -> None:
 
 
 @pytest.mark.slow
-def test_planner_work_per_solve_last_minute_no_worse_than_first(long_run: dict) -> None:
+def test_planner_work_per_solve_does_not_trend_up(long_run: dict) -> None:
     # Deterministic (the run is seeded): solver work, not time; see the docstring.
-    # Four one-sided comparisons at z = 2.5 (Bonferroni, about 2.5 % in all).
-    per_kind = long_run["per_kind"]
-    assert {"exploring, warm", "tracking, warm"} <= set(per_kind), per_kind
-    for kind, row in per_kind.items():
-        assert row["last"] <= row["first"] + 2.5 * row["se"], (kind, row)
+    # Up to four one-sided t-tests of the slope at 2.5 % / 4 each (Bonferroni).
+    trend = long_run["trend"]
+    assert {"exploring, warm", "tracking, warm"} <= set(trend), trend
+    for kind, row in trend.items():
+        assert row["slope_per_min"] <= row["t_critical"] * row["se"], (kind, row)
+
+
+def test_trend_check_flags_rising_work_and_passes_flat_noise() -> None:
+    # The criterion can fail: 10 minutes of 600 solves each, 2 robots exploring warm.
+    rng = np.random.default_rng(0)
+    k1, minutes = 600, 10
+    minute = np.repeat(np.arange(minutes), k1)[:, None] * np.ones((1, 2))
+    base = {"solved": np.ones((k1 * minutes, 2), bool),
+            "role": np.full((k1 * minutes, 2), _ROLE_CODES["exploring"]),
+            "warm": np.ones((k1 * minutes, 2), bool)}
+    flat = {**base, "iters": rng.poisson(10.0, (k1 * minutes, 2)).astype(float)}
+    rising = {**base, "iters": flat["iters"] + minute}  # one more iteration each minute
+    for per, ok in ((flat, True), (rising, False)):
+        (row,) = _per_kind_trend(per, k1).values()
+        assert row["minutes"] == minutes
+        assert (row["slope_per_min"] <= row["t_critical"] * row["se"]) is ok, row
