@@ -69,6 +69,7 @@ from jet_mj.record import (
     role_colour,
     role_kind,
 )
+from jet_mj.record.overhead_camera import OrthoProjection, fit_overhead_camera
 from jet_mj.record.snapshot import StepSnapshot
 from jet_mj.scenario import Scenario
 from jet_mj.sensing.detector import DetectionModel
@@ -454,6 +455,7 @@ class VideoRecorder:
         self._encoder: _Encoder | None = None
         self._bar: Any = None
         self._camera: mujoco.MjvCamera | None = None
+        self._projection: OrthoProjection | None = None  # the overhead camera's
         self._pip_camera: mujoco.MjvCamera | None = None
         # Scene buffers alternate between the episode's thread (filling) and the render
         # thread (drawing); the render thread gets jobs, None ends it.
@@ -568,26 +570,15 @@ class VideoRecorder:
 
     def _overhead_camera(self, model: mujoco.MjModel) -> mujoco.MjvCamera:
         """A top-down orthographic free camera that fits the walled arena."""
-        xmin, xmax, ymin, ymax = self._bounds
         margin = self._scenario.arena.wall_thickness_m + 0.25
-        aspect = self._scene_w / self.params.height
-        extent = max(ymax - ymin + 2 * margin, (xmax - xmin + 2 * margin) / aspect)
-        model.vis.global_.fovy = extent  # orthographic: the vertical extent, m
-        model.vis.global_.ipd = 0.0  # no stereo eye offset in the image centre
-        cam = mujoco.MjvCamera()
-        cam.type = mujoco.mjtCamera.mjCAMERA_FREE
-        cam.orthographic = 1
-        cam.lookat[:] = (0.5 * (xmin + xmax), 0.5 * (ymin + ymax), 0.0)
-        cam.distance = 3.0 * extent
-        cam.azimuth, cam.elevation = 90.0, -90.0  # image up = world +y
-        self._px_per_m = self.params.height / extent
-        self._centre = np.array(cam.lookat[:2])
+        cam, self._projection = fit_overhead_camera(model, self._bounds, margin,
+                                                    self._scene_w, self.params.height)
+        self._px_per_m = self._projection.px_per_m
         return cam
 
     def _to_px(self, xy: np.ndarray) -> np.ndarray:
         """World (x, y) on the floor -> scene pixel (u, v) for the overhead camera."""
-        d = (np.asarray(xy, dtype=float) - self._centre) * self._px_per_m
-        return np.column_stack([self._scene_w / 2 + d[..., 0], self.params.height / 2 - d[..., 1]])
+        return self._projection.to_px(xy)
 
     # -- recorder protocol ------------------------------------------------
 
