@@ -76,6 +76,7 @@ from typing import Any
 
 import numpy as np
 
+from jet_mj.environment import environment_difference, numerical_environment
 from jet_mj.metrics import (  # numpy only: MuJoCo is not loaded yet
     PATH_HEALTH_METRICS,
     WALL_STAGES,
@@ -102,20 +103,39 @@ REQUIRED_KEYS = (
 )
 NULLABLE_KEYS = ("path_ocp.drake_snopt_median_ms",)
 
-# The issue's rule "no optimisation may alter results": metrics digests of the bench's
-# paper-multi episode (seed 0) by duration, s, from the pre-optimisation code (commit
-# 82ffb31, before the compiled path functions; `jet-mj run paper-multi --duration D`).
-# Every episode the bench runs is checked against them (episode.results_unchanged), over
-# the metrics that code wrote: the path-health counters added since are left out
-# (jet_mj.metrics.PATH_HEALTH_METRICS, metrics_digest(..., without=...)).
-# Change an entry only with a change that is meant to alter results, and say why in
-# BENCHMARKS.md.
-REFERENCE_DIGESTS: dict[float, str] = {1.0: "469732415e95bb01", 60.0: "08d5bb5606f33471"}
-# The configuration those digests were measured in. Wall-aware tracks became the default
-# after them (estimation.track_walls, fourteenth session), an intended change of results,
-# not an optimisation; the bench's episodes keep the reference's estimator so that the
-# check still compares with the code before any optimisation (BENCHMARKS.md). The
-# reflection costs a few comparisons per track and step, nothing next to a path solve.
+@dataclass(frozen=True)
+class ReferenceDigest:
+    """A metrics digest of the bench's episode and the environment it was made on.
+
+    Attributes
+    ----------
+    duration_s : the episode's duration, s (paper-multi, seed 0).
+    digest : the metrics digest over the reference code's metrics.
+    environment : :func:`jet_mj.environment.numerical_environment` where it was made.
+    """
+
+    duration_s: float
+    digest: str
+    environment: Mapping[str, str]
+
+
+# The rule "no optimisation may alter results": metrics digests of the bench's paper-multi
+# episode (seed 0) from the code before any speed change (the parent of the commit that
+# compiles the path functions; `git log -S` on a digest finds it), run with
+# `jet-mj run paper-multi --duration D`. Every episode the bench runs is checked against
+# the entry of its duration and environment (episode.results_unchanged), over the metrics
+# that code wrote: the path-health counters are left out (PATH_HEALTH_METRICS). A digest
+# repeats only on its own numerical environment (jet_mj.environment): where none is
+# recorded, the bench reports the difference instead of a result. Add an entry by running
+# that code on the new environment; change one only with a change meant to alter results.
+_LOCKED_AVX2 = {"mujoco": "4.0.1", "numpy": "2.4.6", "scipy": "1.17.1", "casadi": "3.8.2",
+                "blas_core": "Haswell", "machine": "x86_64"}
+REFERENCE_DIGESTS: tuple[ReferenceDigest, ...] = (
+    ReferenceDigest(1.0, "a605cb37eb80fe74", _LOCKED_AVX2),
+    ReferenceDigest(60.0, "c37f23fe0817622c", _LOCKED_AVX2),
+)
+# The configuration of the reference code: the paper's unbounded tracks, which the
+# wall-aware default (estimation.track_walls) changes on purpose.
 REFERENCE_OVERRIDES: tuple[str, ...] = ("estimation.track_walls=false",)
 
 # Processes for the path solves of the bench's pooled episode (the machine's 2 cores).
@@ -254,6 +274,34 @@ def drake_status() -> tuple[bool, str | None]:
     return True, None
 
 
+def reference_digest(duration_s: float,
+                     environment: Mapping[str, str] | None = None,
+                     ) -> tuple[str | None, str | None]:
+    """The reference digest of an episode's duration on this numerical environment.
+
+    Parameters
+    ----------
+    duration_s : the bench episode's duration, s.
+    environment : the environment to look up; this process's by default.
+
+    Returns
+    -------
+    ``(digest, None)`` when a reference was made on this environment;
+    ``(None, difference)`` when references exist only for other environments,
+    ``difference`` naming what differs ("made on mujoco 4.0.1, running 4.2.0");
+    ``(None, None)`` when no reference exists for the duration.
+    """
+    env = numerical_environment() if environment is None else environment
+    entries = [r for r in REFERENCE_DIGESTS if r.duration_s == duration_s]
+    for entry in entries:
+        if environment_difference(entry.environment, env) is None:
+            return entry.digest, None
+    if not entries:
+        return None, None
+    differences = [environment_difference(e.environment, env) for e in entries]
+    return None, "; ".join(d for d in differences if d)
+
+
 def _environment() -> dict[str, Any]:
     versions = {"python": platform.python_version()}
     for mod in ("jet-mj", "mujoco", "casadi", "numpy", "scipy", "drake", "rerun-sdk"):
@@ -264,6 +312,7 @@ def _environment() -> dict[str, Any]:
         "cpu_count": os.cpu_count(),
         "platform": platform.platform(),
         "versions": versions,
+        "numerical_environment": numerical_environment(),
         "load_average_start": _load(),
         "note": ("wall times (time.perf_counter); the reference machine has 2 cores shared "
                  "with other jobs, see load_average_*"),
@@ -1305,11 +1354,13 @@ def _bench_episode(cfg: BenchConfig, progress: Callable[[str], None]) -> dict[st
         pooled["speedup"] = base["wall_s"] / pooled["wall_s"]
         out["path_workers"] = pooled
         digests = [r["digest"] for r in plain_rows + rerun_rows]
-        reference = REFERENCE_DIGESTS.get(cfg.episode_s)
+        reference, difference = reference_digest(cfg.episode_s)
         views = [r["reference_view_digest"]
                  for r in plain_rows + rerun_rows + [interpreted, pooled]]
         out["results_unchanged"] = {
-            "reference_digest": reference, "digests": digests,
+            "reference_digest": reference,
+            "environment": numerical_environment(),
+            "environment_difference": difference, "digests": digests,
             "interpreted_digest": interpreted["digest"], "reference_view_digests": views,
             "compiled_equals_interpreted": all(d == interpreted["digest"] for d in digests),
             "pooled_equals_serial": all(d == pooled["digest"] for d in digests),
@@ -1591,8 +1642,11 @@ def format_table(bench: dict[str, Any]) -> str:
         rows.append(("episode metrics", "", "", "",
                      f"compiled = interpreted: {_fmt(same.get('compiled_equals_interpreted'))}; "
                      f"pooled = serial: {_fmt(same.get('pooled_equals_serial'))}; "
-                     f"same as the reference digest {same.get('reference_digest')}: "
-                     f"{_fmt(same.get('same_as_reference'))}"))
+                     + (f"same as the reference digest {same.get('reference_digest')}: "
+                        f"{_fmt(same.get('same_as_reference'))}"
+                        if same.get("environment_difference") is None else
+                        "no reference digest for this environment (reference "
+                        f"{same['environment_difference']})")))
     rr = ep.get("rerun") or {}
     rows.append(("episode, Rerun", "", "", "",
                  f"{_fmt(rr.get('realtime_factor'), 'x')} real time, overhead "

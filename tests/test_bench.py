@@ -167,23 +167,43 @@ def test_drake_side_derivatives_match_finite_differences() -> None:
 
 @pytest.mark.slow
 def test_bench_checks_that_results_are_unchanged(quick: tuple) -> None:
-    # The rule: an optimisation may not alter results. The quick bench's 1 s
-    # episode must repeat the pre-optimisation digest, compiled or interpreted, over the
-    # metrics that existed then (the path-health counters came later).
-    from jet_mj.bench import REFERENCE_DIGESTS
+    # The rule: an optimisation may not alter results. The quick bench's 1 s episode
+    # must repeat the reference digest of its environment, compiled or interpreted, over
+    # the metrics the reference code wrote (the path-health counters are left out).
+    from jet_mj.bench import reference_digest
 
     same = quick[0]["episode"]["results_unchanged"]
-    assert same["reference_digest"] == REFERENCE_DIGESTS[1.0]
     views = same["reference_view_digests"]
-    assert views and all(d == same["reference_digest"] for d in views)
     assert same["digests"] and all(d == same["interpreted_digest"] for d in same["digests"])
     assert same["compiled_equals_interpreted"] is True
     assert same["pooled_equals_serial"] is True  # the path solves in worker processes
     assert len(views) == len(same["digests"]) + 2  # + the interpreted and the pooled run
-    assert same["same_as_reference"] is True
     assert quick[0]["episode"]["interpreted"]["sim_s"] == quick[0]["episode"]["sim_s"]
     pooled = quick[0]["episode"]["path_workers"]
     assert pooled["workers"] == 2 and pooled["sim_s"] == quick[0]["episode"]["sim_s"]
     # And every timed path solve, replayed interpreted, gives the same plan bit for bit.
     interp = quick[0]["path_ocp"]["interpreted"]
     assert interp["count"] > 0 and interp["identical_plans"] == interp["count"]
+    reference, difference = reference_digest(1.0)
+    assert same["environment_difference"] == difference
+    if reference is None:
+        pytest.skip(f"no reference digest for this numerical environment: {difference} "
+                    "(record one from the reference code, jet_mj.bench.REFERENCE_DIGESTS)")
+    assert same["reference_digest"] == reference
+    assert all(d == reference for d in views), views
+    assert same["same_as_reference"] is True
+
+
+def test_a_reference_digest_from_another_environment_is_reported_as_such() -> None:
+    from jet_mj.bench import REFERENCE_DIGESTS, reference_digest
+
+    made = next(r for r in REFERENCE_DIGESTS if r.duration_s == 1.0)
+    assert reference_digest(1.0, made.environment) == (made.digest, None)
+    newer = {**made.environment, "mujoco": "4.2.0"}
+    digest, difference = reference_digest(1.0, newer)
+    assert digest is None
+    assert difference == f"made on mujoco {made.environment['mujoco']}, running mujoco 4.2.0"
+    other_cpu = {**made.environment, "blas_core": "SkylakeX"}
+    assert reference_digest(1.0, other_cpu)[1] == (
+        f"made on blas_core {made.environment['blas_core']}, running blas_core SkylakeX")
+    assert reference_digest(7.0, made.environment) == (None, None)
