@@ -271,6 +271,8 @@ def code_version() -> str:
 
 
 def golden_document(case: Case, values: dict[str, Any]) -> dict[str, Any]:
+    from jet_mj.environment import numerical_environment
+
     return {
         "golden_schema": GOLDEN_SCHEMA,
         "planner": case.planner,
@@ -284,7 +286,8 @@ def golden_document(case: Case, values: dict[str, Any]) -> dict[str, Any]:
         "per_run": values,
         "generated": {"date": _dt.date.today().isoformat(), "code": code_version(),
                       "machine": f"{platform.machine()} {platform.system()}, "
-                                 f"python {platform.python_version()}"},
+                                 f"python {platform.python_version()}",
+                      "numerical_environment": numerical_environment()},
     }
 
 
