@@ -54,6 +54,8 @@ from typing import Any
 
 import numpy as np
 
+from jet_mj.environment import numerical_environment
+
 GOLDEN_SCHEMA = 1
 SCENARIO = "paper-multi"
 ROOT_SEED = 0
@@ -271,8 +273,6 @@ def code_version() -> str:
 
 
 def golden_document(case: Case, values: dict[str, Any]) -> dict[str, Any]:
-    from jet_mj.environment import numerical_environment
-
     return {
         "golden_schema": GOLDEN_SCHEMA,
         "planner": case.planner,
