@@ -82,7 +82,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("scenario", help="a bundled scenario name or a TOML file")
     run.add_argument("--seed", type=_non_negative_int, help="root seed (default: the file's)")
     run.add_argument("--duration", type=_positive_float, help="simulated seconds")
-    run.add_argument("--planner", help="planner name (default: the file's)")
+    run.add_argument("--planner", metavar="SPEC",
+                     help="planner: a bundled name, package.module:ClassName or an entry "
+                          "point of jet_mj.planners (default: the file's)")
     run.add_argument("--out", help="output folder (default: out/<scenario>-seed<N>)")
     run.add_argument("--video", action="store_true", help="also render DIR/video.mp4")
     run.add_argument("--video-size", type=_video_size, default=(1280, 720), metavar="WxH",
@@ -107,8 +109,9 @@ def build_parser() -> argparse.ArgumentParser:
     mc = sub.add_parser("montecarlo", help="many seeded runs -> DIR/runs.jsonl, summary.json")
     mc.add_argument("scenario", help="a bundled scenario name or a TOML file")
     mc.add_argument("--runs", type=_non_negative_int, required=True, help="runs per planner")
-    mc.add_argument("--planner", dest="planners", action="append",
-                    help="planner (repeat for several; default: the scenario's)")
+    mc.add_argument("--planner", dest="planners", action="append", metavar="SPEC",
+                    help="planner spec, as for run (repeat for several; default: the "
+                         "scenario's)")
     mc.add_argument("--workers", type=_non_negative_int, default=1, help="parallel episodes")
     mc.add_argument("--backend", default="process", choices=("process", "ray"))
     mc.add_argument("--ray-address", metavar="ADDR",
@@ -128,7 +131,8 @@ def build_parser() -> argparse.ArgumentParser:
                      metavar="L", help="nominal 1 - alpha values in (0, 1) (default 0.5 0.65 "
                                        "0.8 0.9); each runs with planner.alpha = 1 - L")
     cal.add_argument("--runs", type=_positive_int, required=True, help="runs per level")
-    cal.add_argument("--planner", help="planner (default: the scenario's)")
+    cal.add_argument("--planner", metavar="SPEC",
+                     help="planner spec, as for run (default: the scenario's)")
     cal.add_argument("--workers", type=_positive_int, default=1, help="parallel episodes")
     cal.add_argument("--backend", default="process", choices=("process", "ray"))
     cal.add_argument("--ray-address", metavar="ADDR", help="Ray cluster (see montecarlo)")
@@ -210,6 +214,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
                            f"{scenario.robots.count - 1})")
         # Before anything imports MuJoCo: it reads MUJOCO_GL once, at import.
         choose_gl_backend()
+    from jet_mj.planning.registry import check_planner_spec
+
+    check_planner_spec(scenario.planner.name)  # a bad spec is exit 2 before any work
     out = _writable_out(args.out or os.path.join("out", f"{_slug(scenario.name)}-seed"
                                                  f"{scenario.seed}"))
 

@@ -30,10 +30,8 @@ from jet_mj.belief.localization import measure_position_fix
 from jet_mj.belief.team_belief import Measurement, TeamBelief, localization_params
 from jet_mj.faults import ActiveFaults, FaultSchedule, world_scenario
 from jet_mj.metrics import SCHEMA_VERSION, WALL_STAGES, EpisodeMetrics, RoleSwitch
+from jet_mj.planning import registry
 from jet_mj.planning.base import Plan, Planner, PlanningInfo, TrackInfo
-from jet_mj.planning.baselines import SweepPlanner
-from jet_mj.planning.jet import JetPlanner
-from jet_mj.planning.placeholder import CirclePlanner
 from jet_mj.record.snapshot import DetectionRecord, Recorder, StepSnapshot
 from jet_mj.scenario import Scenario, resolve
 from jet_mj.sensing.camera import Camera
@@ -52,19 +50,8 @@ def spawn_rngs(seed: int) -> dict[str, np.random.Generator]:
 
 
 def make_planner(scenario: Scenario, *, path_workers: int = 1) -> Planner:
-    """The planner the scenario names.
-
-    ``path_workers`` spreads JET's per-robot path solves over that many processes
-    (:mod:`jet_mj.planning.path_pool`); the other planners solve no paths and ignore it.
-    """
-    name = scenario.planner.name
-    if name == "placeholder":
-        return CirclePlanner(scenario)
-    if name in ("jet", "greedy-nbv"):
-        return JetPlanner(scenario, greedy=name == "greedy-nbv", path_workers=path_workers)
-    if name in ("lawnmower", "explore-then-track"):
-        return SweepPlanner(scenario, explore_first=name == "explore-then-track")
-    raise ValueError(f"planner.name = {scenario.planner.name!r}: not available")
+    """The planner the scenario's spec names (:func:`jet_mj.planning.registry.make_planner`)."""
+    return registry.make_planner(scenario, path_workers=path_workers)
 
 
 def _track_infos(belief: TeamBelief) -> tuple[TrackInfo, ...]:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+import re
 import tomllib
 import types
 import typing
@@ -284,8 +285,12 @@ class PlannerConfig:
 
     Attributes
     ----------
-    name : planner to run: ``jet`` (default), ``greedy-nbv``, ``lawnmower``,
-        ``explore-then-track``, or ``placeholder`` (circles, for physics checks).
+    name : planner to run, a spec (:mod:`jet_mj.planning.registry`): a bundled name,
+        ``jet`` (default), ``greedy-nbv``, ``lawnmower``, ``explore-then-track`` or
+        ``placeholder`` (circles, for physics checks); ``package.module:ClassName``;
+        or a name registered under the entry-point group ``jet_mj.planners``. The
+        file is checked for the form; whether the spec imports is checked when the
+        planner is built (:func:`jet_mj.planning.registry.resolve_planner`).
     dt_s : sensing and re-planning period, seconds.
     horizon_s : NBV horizon ``T``, a positive multiple of ``dt_s``, seconds.
     alpha : chance-constraint level; the assigned robot sees its OI at ``t0 + T``
@@ -328,11 +333,11 @@ class PlannerConfig:
     assignment_cost: str = "euclidean"
 
     def __post_init__(self) -> None:
-        if self.name not in PLANNERS:
+        if not _is_planner_spec(self.name):
             close = difflib.get_close_matches(self.name, PLANNERS, n=1)
             hint = f" (did you mean {close[0]!r}?)" if close else ""
-            _fail("planner.name", self.name, f"unknown planner, choose from {list(PLANNERS)}"
-                  + hint)
+            _fail("planner.name", self.name, f"must be a planner name from {list(PLANNERS)}, "
+                  "an entry-point name or package.module:ClassName" + hint)
         _positive("planner.dt_s", self.dt_s)
         _positive("planner.horizon_s", self.horizon_s)
         ratio = self.horizon_s / self.dt_s
@@ -361,6 +366,16 @@ class PlannerConfig:
 
 ASSIGNMENT_COSTS = ("euclidean", "detection")
 PLANNERS = ("jet", "greedy-nbv", "lawnmower", "explore-then-track", "placeholder")
+# The forms of a planner spec: ``package.module:Attr.ibute`` and an entry-point name.
+_IDENT = r"[A-Za-z_][A-Za-z0-9_]*"
+_IMPORT_SPEC = re.compile(rf"{_IDENT}(\.{_IDENT})*:{_IDENT}(\.{_IDENT})*")
+_ENTRY_POINT_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.\-]*")
+
+
+def _is_planner_spec(name: str) -> bool:
+    """Whether ``name`` has the form of a planner spec (bundled, import path, entry point)."""
+    return name in PLANNERS or bool(_IMPORT_SPEC.fullmatch(name)
+                                    or _ENTRY_POINT_NAME.fullmatch(name))
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -39,6 +39,7 @@ from jet_mj.experiments.montecarlo import (
     run_montecarlo,
     wilson_interval,
 )
+from jet_mj.planning.registry import check_planner_spec
 from jet_mj.scenario import ScenarioError, load_scenario
 
 CALIBRATION_FILE = "calibration.json"
@@ -190,7 +191,7 @@ def run_calibration(scenario: str, *, levels: Sequence[float], runs: int, out_di
     runs : episodes per level.
     out_dir : output folder; ``out_dir/level-<L>/`` holds each level's sweep.
     root_seed, workers, backend, ray_address : as for :func:`run_montecarlo`.
-    planner : planner name (default: the scenario's).
+    planner : planner spec (:mod:`jet_mj.planning.registry`; default: the scenario's).
     overrides : scenario overrides for every run (``planner.alpha`` is set per level).
     progress : called with (finished, total) over all levels.
 
@@ -211,6 +212,7 @@ def run_calibration(scenario: str, *, levels: Sequence[float], runs: int, out_di
     for level in levels:  # every level's scenario must load before anything runs
         load_scenario(scenario, [*overrides, f"planner.alpha={alpha_for(level)}",
                                  f'planner.name="{name}"'])
+    check_planner_spec(name)
     out_dir.mkdir(parents=True, exist_ok=True)
     snapshot = out_dir / SCENARIO_SNAPSHOT
     text = dump_scenario(base)

@@ -35,6 +35,7 @@ import numpy as np
 
 from jet_mj.atomic_io import write_json_atomic
 from jet_mj.experiments.comparison import write_comparison
+from jet_mj.planning.registry import check_planner_spec
 from jet_mj.scenario import ScenarioError, load_scenario
 
 RUNS_FILE = "runs.jsonl"
@@ -59,7 +60,7 @@ class RunSpec:
     Attributes
     ----------
     scenario : bundled name or path.
-    planner : planner name.
+    planner : planner spec (:mod:`jet_mj.planning.registry`).
     index : run index ``k`` within the sweep.
     seed : the child seed of run ``k``.
     overrides : ``KEY=VALUE`` scenario overrides.
@@ -425,7 +426,8 @@ def run_montecarlo(scenario: str, *, runs: int, planners: Sequence[str], out_dir
     ----------
     scenario : bundled name or path (validated before anything runs).
     runs : episodes per planner.
-    planners : planner names; every planner runs the same ``runs`` seeds.
+    planners : planner specs (:mod:`jet_mj.planning.registry`); every planner runs the
+        same ``runs`` seeds.
     out_dir : output folder.
     root_seed : the sweep's root seed.
     workers : parallel episodes.
@@ -453,6 +455,8 @@ def run_montecarlo(scenario: str, *, runs: int, planners: Sequence[str], out_dir
     # Fail on bad input before spending any time.
     loaded = [load_scenario(scenario, [*overrides, f'planner.name="{planner}"'])
               for planner in planners]
+    for s in loaded:
+        check_planner_spec(s.planner.name)
     out_dir.mkdir(parents=True, exist_ok=True)
     runs_path = out_dir / RUNS_FILE
     state = read_runs(runs_path)
