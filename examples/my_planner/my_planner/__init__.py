@@ -1,0 +1,1 @@
+"""An example planner package for jet-mj (examples/my_planner)."""
