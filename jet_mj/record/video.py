@@ -478,7 +478,7 @@ class VideoRecorder:
 
     # -- set-up -----------------------------------------------------------
 
-    def _open(self, world: Any) -> None:
+    def _open(self, world: Any, *, encode: bool = True) -> None:
         p = self.params
         model = world.model
         # Visual-only settings of the shared model (no effect on the physics):
@@ -510,6 +510,8 @@ class VideoRecorder:
             self._open_gl(model)
         if self._announce:
             print(f"video: {describe_gl(self.info)}", file=sys.stderr)
+        if not encode:  # frames on demand (render_frame), no file
+            return
         self._encoder = _Encoder(self._tmp, p.width, p.height, p.fps, p.crf, p.preset)
         if p.progress:
             from tqdm import tqdm
@@ -664,10 +666,32 @@ class VideoRecorder:
         self._compose_s += time.perf_counter() - t0
         if self._on_frame is not None:
             self._on_frame(job.t_frame, frame)
-        self._encoder.write(frame)
+        if self._encoder is not None:
+            self._encoder.write(frame)
         self.frames += 1
         if self._bar is not None:
             self._bar.update(1)
+
+    def render_frame(self, world: Any) -> np.ndarray:
+        """The frame of ``world`` as it is now, without encoding it.
+
+        For on-demand frames (the ``rgb_array`` render mode of :mod:`jet_mj.envs`):
+        the recorder must have ``params.render_thread = False`` and must not be
+        given ``on_tick`` calls (it writes no video); :meth:`log_step` still
+        supplies the plans and the belief drawn. :meth:`abort` releases it.
+
+        Returns
+        -------
+        (height, width, 3) uint8, a new array.
+        """
+        if self.params.render_thread:
+            raise VideoError("render_frame needs VideoParams(render_thread=False)")
+        if self._encoder is not None:
+            raise VideoError("render_frame: this recorder is writing a video")
+        if self._model is None:
+            self._open(world, encode=False)
+        self._schedule_frame(world, float(world.time_s))
+        return self._frame.copy()
 
     @property
     def render_s(self) -> float:
