@@ -1,4 +1,4 @@
-"""Beliefs: the untracked-OI Gaussian mixture (and, later, tracked-OI filters)."""
+"""Beliefs: robot localisation, tracked-OI filters and the untracked-OI Gaussian mixture."""
 
 from jet_mj.belief.untracked import UntrackedBelief
 from jet_mj.gaussians import GaussianMixture

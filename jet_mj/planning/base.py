@@ -14,25 +14,10 @@ from typing import Any, Protocol
 import numpy as np
 
 from controllers import Reference
+from jet_mj.belief.track_info import TrackInfo
 from jet_mj.gaussians import GaussianMixture
 from jet_mj.scenario import Scenario
 from jet_mj.sensing.detector import DetectionModel
-
-
-@dataclass(frozen=True, kw_only=True)
-class TrackInfo:
-    """A confirmed track as the planner sees it.
-
-    Attributes
-    ----------
-    id : track id (stable over the track's life).
-    mean : (4,) state estimate (px m, py m, vx m/s, vy m/s).
-    cov : (4, 4) state covariance.
-    """
-
-    id: int
-    mean: np.ndarray
-    cov: np.ndarray
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -129,3 +114,6 @@ class Planner(Protocol):
         ``hybrid_fallbacks``, ``infeasible_pairs``, ``goal_retargets``, ``keepout_dropped``,
         ``limits_dropped``); missing keys count as 0."""
         ...
+
+
+__all__ = ["Plan", "Planner", "PlanningInfo", "TrackInfo", "stay_reference"]

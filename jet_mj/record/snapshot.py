@@ -14,8 +14,8 @@ from typing import Any, Protocol
 import numpy as np
 
 from controllers import Reference
+from jet_mj.belief.track_info import TrackInfo
 from jet_mj.gaussians import GaussianMixture
-from jet_mj.planning.base import TrackInfo
 
 
 @dataclass(frozen=True, kw_only=True)
