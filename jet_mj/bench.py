@@ -31,8 +31,8 @@ with other jobs, so every figure carries the load average seen while it ran.
    the robot then moves along our plan by ``dt`` per step with 3 mm / 9 mrad
    of pose noise, the horizon shrinking from the time left to 0.2 s.
 2. **Full JET cycle** (``cycle``, ``step``): :class:`~jet_mj.planning.jet.JetPlanner`
-   states recorded from short episodes (by wrapping ``JetPlanner.plan`` and
-   ``TeamBelief.update``) are replayed in order on a pristine planner; the
+   states recorded from short episodes (the episode is given a planner and a
+   belief that keep their inputs) are replayed in order on a pristine planner; the
    planning step (assignment + NBV + every robot's path) is ``cycle``, and
    ``step`` adds the team belief update (tracks + untracked GM predict,
    negative update and reduction) of the same instant. ``n`` robots in
@@ -1023,41 +1023,52 @@ class _Recording:
                 setattr(self, name, [])
 
 
-@contextlib.contextmanager
-def _recording(rec: _Recording) -> Iterator[None]:
-    """Wrap ``JetPlanner.plan`` and ``TeamBelief.update`` to keep their inputs (restored on exit).
+class _RecordingPlanner:
+    """A JET planner that keeps every planning input, output and wall time in ``rec``.
 
     The planner is copied (shallow) at its first call, before it has any state: that copy,
     with its path optimisers reset, replays the episode as a fresh planner (sharing the
-    NBV solver, whose only state is its cache of built NLPs).
+    NBV solver, whose only state is its cache of built NLPs). Everything else is the
+    wrapped planner's.
     """
-    from jet_mj.belief.team_belief import TeamBelief
-    from jet_mj.planning.jet import JetPlanner
 
-    orig_plan, orig_update = JetPlanner.plan, TeamBelief.update
+    def __init__(self, planner: Any, rec: _Recording) -> None:
+        self._planner = planner
+        self._rec = rec
 
-    def plan(self: Any, info: Any) -> Any:
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._planner, name)
+
+    def plan(self, info: Any) -> Any:
+        rec = self._rec
         if rec.template is None:
-            rec.template = copy.copy(self)
+            rec.template = copy.copy(self._planner)
         tic = time.perf_counter()
-        out = orig_plan(self, info)
+        out = self._planner.plan(info)
         rec.live_plan_ms.append(1e3 * (time.perf_counter() - tic))
         rec.infos.append(info)
         rec.plans.append(out)
         return out
 
-    def update(self: Any, time_s: float, measurements: list, sensing: Any = None) -> Any:
-        rec.beliefs.append((copy.deepcopy(self), time_s, list(measurements), sensing))
+
+class _RecordingBelief:
+    """A team belief that keeps, before every update, a copy of itself and the update's
+    inputs in ``rec``, and the update's wall time. Everything else is the wrapped belief's."""
+
+    def __init__(self, belief: Any, rec: _Recording) -> None:
+        self._belief = belief
+        self._rec = rec
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._belief, name)
+
+    def update(self, time_s: float, measurements: list, sensing: Any = None) -> Any:
+        rec = self._rec
+        rec.beliefs.append((copy.deepcopy(self._belief), time_s, list(measurements), sensing))
         tic = time.perf_counter()
-        out = orig_update(self, time_s, measurements, sensing)
+        out = self._belief.update(time_s, measurements, sensing)
         rec.live_update_ms.append(1e3 * (time.perf_counter() - tic))
         return out
-
-    JetPlanner.plan, TeamBelief.update = plan, update  # type: ignore[method-assign]
-    try:
-        yield
-    finally:
-        JetPlanner.plan, TeamBelief.update = orig_plan, orig_update  # type: ignore[method-assign]
 
 
 def cycle_scenario(n: int, duration_s: float) -> Any:
@@ -1077,12 +1088,15 @@ def cycle_scenario(n: int, duration_s: float) -> Any:
 
 def record_episode(scenario: Any) -> _Recording:
     """Run ``scenario`` (JET planner) and keep every planning input and belief state."""
-    from jet_mj.episode import run_episode
+    from jet_mj.episode import default_belief, run_episode
+    from jet_mj.planning.jet import JetPlanner
 
     rec = _Recording(scenario=scenario)
     tic = time.perf_counter()
-    with _recording(rec):
-        result = run_episode(scenario)
+    result = run_episode(
+        scenario, planner=lambda s: _RecordingPlanner(JetPlanner(s), rec),
+        belief=lambda s, detector, poses: _RecordingBelief(default_belief(s, detector, poses),
+                                                           rec))
     rec.wall_s = time.perf_counter() - tic
     rec.metrics = result.metrics
     rec.scenario = result.scenario
@@ -1472,7 +1486,7 @@ def run_bench(out_dir: Path, *, quick: bool = False,
     -------
     The contents of ``bench.json``.
     """
-    from jet_mj.record import choose_gl_backend
+    from jet_mj.gl_backend import choose_gl_backend
 
     choose_gl_backend()  # before anything imports MuJoCo (the video part renders)
     from jet_mj.atomic_io import write_json_atomic

@@ -199,7 +199,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, overrides)
     camera = None
     if args.video:
-        from jet_mj.record import choose_gl_backend, parse_camera
+        from jet_mj.gl_backend import choose_gl_backend
+        from jet_mj.record import parse_camera
 
         try:
             camera = parse_camera(args.video_camera, scenario.robots.count)

@@ -32,7 +32,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from jet_mj.record import choose_gl_backend
+from jet_mj.gl_backend import choose_gl_backend
 
 # Headless, dm_control's import would try GLFW first and warn on every process
 # (a sweep's workers too); a backend that works here is picked before it is imported.

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from jet_mj.motion_model import ConstantVelocityModel
 from jet_mj.planning.assignment import (
     PredictedTarget,
     assign,
@@ -19,7 +20,6 @@ from jet_mj.planning.assignment import (
 from jet_mj.planning.base import TrackInfo
 from jet_mj.planning.reachability import reachable_discs
 from jet_mj.sensing.detector import DetectionModel
-from jet_mj.targets import ConstantVelocityModel
 
 V_MAX, W_MAX, T = 1.0, 2.0 / 0.3, 2.0
 RING = DetectionModel.preset("paper")

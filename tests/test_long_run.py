@@ -86,8 +86,7 @@ import numpy as np
 import pytest
 import scipy.stats
 
-import jet_mj.episode as episode_mod
-from jet_mj.episode import run_episode
+from jet_mj.episode import make_planner, run_episode
 from jet_mj.record.snapshot import StepSnapshot
 from jet_mj.scenario import load_scenario
 
@@ -208,17 +207,43 @@ def _bootstrap_p95_ratio_upper(first: np.ndarray, last: np.ndarray, rng: np.rand
     return float(np.quantile(ratios, level))
 
 
+class _CountedPath:
+    """One robot's path optimiser whose solves fill the per-step figures."""
+
+    def __init__(self, optimizer, robot: int, record) -> None:
+        self._opt, self._robot, self._record = optimizer, robot, record
+
+    def __getattr__(self, name: str):
+        return getattr(self._opt, name)
+
+    def solve(self, *args, **kwargs):
+        dropped, c0 = self._opt.stats.keepout_dropped, time.process_time()
+        sol = self._opt.solve(*args, **kwargs)
+        self._record(self._robot, sol, self._opt.stats.keepout_dropped > dropped,
+                     1e3 * (time.process_time() - c0))
+        return sol
+
+
+class _TimedPlanner:
+    """The scenario's planner, timed per step; its path optimisers counted per solve."""
+
+    def __init__(self, planner, on_path, on_plan) -> None:
+        self._planner, self._on_plan = planner, on_plan
+        planner.paths[:] = [_CountedPath(opt, i, on_path) for i, opt in enumerate(planner.paths)]
+
+    def __getattr__(self, name: str):
+        return getattr(self._planner, name)
+
+    def plan(self, info):
+        w0, c0 = time.perf_counter(), time.process_time()
+        out = self._planner.plan(info)
+        self._on_plan(out, time.perf_counter() - w0, time.process_time() - c0)
+        return out
+
+
 @pytest.fixture(scope="module")
 def long_run() -> dict:
     """Run the episode once; every test below checks one criterion on its figures."""
-    monkeypatch = pytest.MonkeyPatch()
-    try:
-        return _run_long(monkeypatch)
-    finally:
-        monkeypatch.undo()
-
-
-def _run_long(monkeypatch: pytest.MonkeyPatch) -> dict:
     scenario = load_scenario("paper-multi", [f"duration_s={DURATION_S}", "seed=0"])
     n_steps = int(round(DURATION_S / scenario.planner.dt_s))
     wall = np.zeros(n_steps)
@@ -233,44 +258,30 @@ def _run_long(monkeypatch: pytest.MonkeyPatch) -> dict:
            "iters": np.zeros((n_steps, n_robots)), "warm": np.zeros((n_steps, n_robots), bool),
            "dropped": np.zeros((n_steps, n_robots), bool),
            "cpu_ms": np.zeros((n_steps, n_robots)), "role": np.zeros((n_steps, n_robots), int)}
-    original = episode_mod.make_planner
 
-    def timed_planner(s, **kwargs):
-        planner = original(s, **kwargs)
-        plan = planner.plan
-        for i, opt in enumerate(planner.paths):
-            def counted(*a, _solve=opt.solve, _opt=opt, _i=i, **kw):
-                dropped, c0 = _opt.stats.keepout_dropped, time.process_time()
-                sol = _solve(*a, **kw)
-                k = calls[0]
-                if k < n_steps:
-                    iters[k] += sol.iterations
-                    per["solved"][k, _i], per["iters"][k, _i] = True, sol.iterations
-                    per["warm"][k, _i] = sol.warm_started
-                    per["dropped"][k, _i] = _opt.stats.keepout_dropped > dropped
-                    per["cpu_ms"][k, _i] = 1e3 * (time.process_time() - c0)
-                return sol
+    def on_path(i: int, sol, dropped: bool, cpu_ms: float) -> None:
+        k = calls[0]
+        if k < n_steps:
+            iters[k] += sol.iterations
+            per["solved"][k, i], per["iters"][k, i] = True, sol.iterations
+            per["warm"][k, i] = sol.warm_started
+            per["dropped"][k, i] = dropped
+            per["cpu_ms"][k, i] = cpu_ms
 
-            opt.solve = counted
+    def on_plan(out, wall_s: float, cpu_s: float) -> None:
+        k = calls[0]
+        if k < n_steps:
+            wall[k], cpu[k] = wall_s, cpu_s
+            per["role"][k] = [_ROLE_CODES.get(r.split(" ")[0], 0) for r in out.roles]
+        calls[0] += 1
 
-        def timed(info):
-            w0, c0 = time.perf_counter(), time.process_time()
-            out = plan(info)
-            k = calls[0]
-            if k < n_steps:
-                wall[k], cpu[k] = time.perf_counter() - w0, time.process_time() - c0
-                per["role"][k] = [_ROLE_CODES.get(r.split(" ")[0], 0) for r in out.roles]
-            calls[0] += 1
-            return out
+    def timed_planner(s):
+        return _TimedPlanner(make_planner(s), on_path, on_plan)
 
-        planner.plan = timed
-        return planner
-
-    monkeypatch.setattr(episode_mod, "make_planner", timed_planner)
     cap = scenario.estimation.untracked_max_components
     probe = _Probe(n_steps, cap, scenario.arena.bounds)
     t0 = time.perf_counter()
-    result = run_episode(scenario, recorders=[probe])
+    result = run_episode(scenario, recorders=[probe], planner=timed_planner)
     wall_s = time.perf_counter() - t0
     assert calls[0] == n_steps and probe.k == n_steps
 

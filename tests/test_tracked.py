@@ -172,7 +172,7 @@ def test_track_with_walls_bounces_and_matches_its_prediction():
 
 def test_cv_is_the_truth_model():
     # The filter's F, Q are those of the model that drives the simulated OIs.
-    from jet_mj.targets import ConstantVelocityModel
+    from jet_mj.motion_model import ConstantVelocityModel
 
     model = ConstantVelocityModel(q=0.05, dt_s=0.1)
     F, Q = _cv_matrices(0.05, 0.1)

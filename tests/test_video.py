@@ -19,7 +19,8 @@ import pytest
 
 from jet_mj.cli import main
 from jet_mj.episode import run_episode, spawn_rngs
-from jet_mj.record import choose_gl_backend, parse_camera, parse_video_size
+from jet_mj.gl_backend import choose_gl_backend
+from jet_mj.record import parse_camera, parse_video_size
 from jet_mj.scenario import Scenario, load_scenario, resolve
 
 _PROBE = "from jet_mj.record.video import probe_gl; print(probe_gl()['gl_renderer'])"
@@ -265,13 +266,9 @@ def test_gl_backend_choice_respects_the_user_and_displays() -> None:
         assert chosen in ("egl", "osmesa") and env["MUJOCO_GL"] == chosen
 
 
-def test_gl_backend_not_strict_leaves_mujoco_gl_unset_without_a_backend(
-        monkeypatch: pytest.MonkeyPatch) -> None:
-    import jet_mj.record as record
-
-    monkeypatch.setattr(sys, "platform", "linux")
-    monkeypatch.setattr(record, "_egl_has_device", lambda: False)
-    monkeypatch.setattr(record, "_osmesa_available", lambda: False)
+def test_gl_backend_not_strict_leaves_mujoco_gl_unset_without_a_backend() -> None:
+    probes = dict(platform="linux", egl_has_device=lambda: False,
+                  osmesa_available=lambda: False)
     env: dict[str, str] = {}
-    assert choose_gl_backend(env, strict=False) == "" and "MUJOCO_GL" not in env
-    assert choose_gl_backend(env) == "egl" and env["MUJOCO_GL"] == "egl"
+    assert choose_gl_backend(env, strict=False, **probes) == "" and "MUJOCO_GL" not in env
+    assert choose_gl_backend(env, **probes) == "egl" and env["MUJOCO_GL"] == "egl"

@@ -13,7 +13,7 @@ states". Its exact discretisation over ``dt`` is, per axis,
     F_1 = [[1, dt], [0, 1]],   Q_1 = q [[dt^3/3, dt^2/2], [dt^2/2, dt]],
 
 arranged for the state order (px, py, vx, vy); the matrices come from
-:class:`jet_mj.targets.ConstantVelocityModel`, the same object that drives the
+:class:`jet_mj.motion_model.ConstantVelocityModel`, the same object that drives the
 simulated OIs.
 
 The OIs bounce off the arena's walls, so with ``TrackFilterParams.wall_box_m``
@@ -42,7 +42,7 @@ from functools import lru_cache
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
-from jet_mj.targets import ConstantVelocityModel
+from jet_mj.motion_model import ConstantVelocityModel
 
 STATE_DIM = 4
 """Dimension of the OI state (px, py, vx, vy)."""
@@ -69,7 +69,7 @@ def _cv_model(accel_noise_q: float, dt_s: float) -> ConstantVelocityModel:
 def _cv_matrices(accel_noise_q: float, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
     """``(F, Q)`` of the near-constant-velocity model, exact discretisation.
 
-    Taken from :class:`jet_mj.targets.ConstantVelocityModel`, the object that also
+    Taken from :class:`jet_mj.motion_model.ConstantVelocityModel`, the object that also
     drives the simulated OIs, so estimator and truth share one definition.
 
     Parameters

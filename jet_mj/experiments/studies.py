@@ -51,9 +51,9 @@ import numpy as np
 
 from jet_mj.atomic_io import write_json_atomic
 from jet_mj.experiments.montecarlo import wilson_interval
+from jet_mj.motion_model import ConstantVelocityModel
 from jet_mj.record import covariance_norm
 from jet_mj.scenario import ScenarioError, load_scenario
-from jet_mj.targets import ConstantVelocityModel
 
 STUDIES = ("control-authority", "multi", "covariance")
 """The study names :func:`run_study` accepts."""
@@ -163,7 +163,7 @@ def simulate_covariances(params: CovarianceStudyParams, detect_prob: float,
 
     Each run starts at :meth:`CovarianceStudyParams.initial_cov`, then for each
     of ``params.horizons`` horizons predicts over ``T`` with the CV model
-    (:class:`~jet_mj.targets.ConstantVelocityModel`, exact discretisation) and
+    (:class:`~jet_mj.motion_model.ConstantVelocityModel`, exact discretisation) and
     is measured (position, ``R = sigma^2 I``, Joseph-form update) with
     probability ``detect_prob``. Vectorised over the runs.
 
@@ -565,7 +565,7 @@ def covariance_study(params: CovarianceStudyParams | None = None, *,
         "params": asdict(params),
         "model": {
             "state": "(px, py, vx, vy), 2-D near-constant-velocity, white-noise acceleration "
-                     "q per axis, exact discretisation (jet_mj.targets.ConstantVelocityModel)",
+                     "q per axis, exact discretisation (jet_mj.motion_model.ConstantVelocityModel)",
             "measurement": "position, H = [I 0], R = meas_std_m^2 I, Joseph-form update",
             "schedule": "t = 0: track from a first detection, P0 = diag(sigma^2, sigma^2, "
                         "s_v^2, s_v^2); then for k = 1..horizons: predict over T (one step; "

@@ -45,9 +45,9 @@ import numpy as np
 from scipy.optimize import brentq, linear_sum_assignment
 
 from jet_mj.belief.track_info import TrackInfo
+from jet_mj.motion_model import ConstantVelocityModel
 from jet_mj.planning.reachability import ReachableDisc
 from jet_mj.sensing.detector import DetectionModel
-from jet_mj.targets import ConstantVelocityModel
 
 __all__ = [
     "AssignmentResult",

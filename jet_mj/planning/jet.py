@@ -32,6 +32,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from controllers import DiffDriveLimits, Reference
+from jet_mj.motion_model import ConstantVelocityModel
 from jet_mj.planning.assignment import CostKind, assign, predict_tracks
 from jet_mj.planning.base import Plan, PlanningInfo, stay_reference
 from jet_mj.planning.nbv import NBVParams, NBVProblem, NBVSolution, NBVSolver
@@ -41,7 +42,6 @@ from jet_mj.planning.pursuit import PursuitParams, pursuit_reference
 from jet_mj.planning.reachability import reachable_disc, reachable_discs
 from jet_mj.scenario import Scenario
 from jet_mj.sensing.detector import DetectionModel
-from jet_mj.targets import ConstantVelocityModel
 
 _EPS_S = 1e-9
 

@@ -6,18 +6,14 @@
 * :mod:`jet_mj.record.figures` -- ``DIR/trajectory.npz`` and the paper's figures.
 
 This module holds what they share, all numpy only (no MuJoCo, Rerun or
-matplotlib): role colours, covariance ellipses, the belief heat map on a
-grid, and the choice of an off-screen OpenGL backend (which must happen
-before MuJoCo is first imported).
+matplotlib): role colours, covariance ellipses and the belief heat map on a
+grid. The choice of an off-screen OpenGL backend is :mod:`jet_mj.gl_backend`'s
+(re-exported here as :func:`choose_gl_backend`).
 """
 
 from __future__ import annotations
 
-import ctypes
-import ctypes.util
 import functools
-import os
-import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -25,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from jet_mj.gaussians import GaussianMixture
+from jet_mj.gl_backend import choose_gl_backend
 
 __all__ = [
     "HeatmapGrid",
@@ -337,75 +334,3 @@ def parse_camera(text: str, n_robots: int) -> str:
     if t.startswith("robot") and t[5:].isdigit() and int(t[5:]) < n_robots:
         return f"robot{int(t[5:])}"
     raise ValueError(f"{text!r}: expected 'overhead' or 'robotK' with K in 0..{n_robots - 1}")
-
-
-# ---------------------------------------------------------------------------
-# Off-screen OpenGL backend (before MuJoCo is imported)
-# ---------------------------------------------------------------------------
-
-
-def _egl_has_device() -> bool:
-    """True if libEGL loads and lists at least one device (what MuJoCo's EGL backend needs)."""
-    name = ctypes.util.find_library("EGL") or "libEGL.so.1"
-    try:
-        lib = ctypes.CDLL(name)
-    except OSError:
-        return False
-    get = lib.eglGetProcAddress
-    get.restype = ctypes.c_void_p
-    get.argtypes = [ctypes.c_char_p]
-    addr = get(b"eglQueryDevicesEXT")
-    if not addr:
-        return False
-    query = ctypes.CFUNCTYPE(ctypes.c_uint, ctypes.c_int, ctypes.c_void_p,
-                             ctypes.POINTER(ctypes.c_int))(addr)
-    count = ctypes.c_int(0)
-    return bool(query(0, None, ctypes.byref(count))) and count.value > 0
-
-
-def _osmesa_available() -> bool:
-    name = ctypes.util.find_library("OSMesa")
-    if name is None:
-        return False
-    try:
-        ctypes.CDLL(name)
-    except OSError:
-        return False
-    return True
-
-
-def choose_gl_backend(environ: dict[str, str] | None = None, *, strict: bool = True) -> str:
-    """Pick MuJoCo's OpenGL backend for off-screen rendering and set ``MUJOCO_GL``.
-
-    Call it before anything imports ``mujoco`` or ``dm_control`` (they read
-    ``MUJOCO_GL`` once, at import). The rules:
-
-    1. ``MUJOCO_GL`` already set: kept as it is (the user's choice);
-    2. not Linux, or a display (``DISPLAY``/``WAYLAND_DISPLAY``): left unset,
-       MuJoCo's default (GLFW, CGL, WGL) works there;
-    3. otherwise ``egl`` if libEGL lists a device (a GPU, or Mesa's llvmpipe),
-       else ``osmesa`` if libOSMesa loads, else ``egl`` anyway (the renderer
-       then fails with MuJoCo's own message).
-
-    Parameters
-    ----------
-    environ : the environment to read and update (default ``os.environ``).
-    strict : when neither EGL nor OSMesa is available, set ``egl`` anyway (the
-        renderer then fails with MuJoCo's own message); ``False`` leaves
-        ``MUJOCO_GL`` unset instead, for callers that do not render.
-
-    Returns
-    -------
-    The backend in effect: ``egl``, ``osmesa``, ``glfw``... or ``""`` for MuJoCo's default.
-    """
-    env = os.environ if environ is None else environ
-    if env.get("MUJOCO_GL"):
-        return env["MUJOCO_GL"]
-    if not sys.platform.startswith("linux") or env.get("DISPLAY") or env.get("WAYLAND_DISPLAY"):
-        return ""
-    backend = "egl" if _egl_has_device() else ("osmesa" if _osmesa_available() else "")
-    if not backend and not strict:
-        return ""
-    backend = backend or "egl"
-    env["MUJOCO_GL"] = backend
-    return backend

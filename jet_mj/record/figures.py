@@ -1027,9 +1027,9 @@ def make_docs_images(out_dir: str | os.PathLike[str] = "docs/images", *,
     ``run_timeseries.png`` and ``multi_robot.png`` into ``out_dir``.
 
     Needs an OpenGL backend for the video frame (see
-    :func:`jet_mj.record.choose_gl_backend`, called here before MuJoCo loads).
+    :func:`jet_mj.gl_backend.choose_gl_backend`, called here before MuJoCo loads).
     """
-    from jet_mj.record import choose_gl_backend
+    from jet_mj.gl_backend import choose_gl_backend
 
     choose_gl_backend()
     import tempfile

@@ -3,7 +3,8 @@
 Frames are rendered at ``fps`` frames per second of *simulated* time, at the
 first control tick at or after each frame time, through MuJoCo's
 :class:`mujoco.Renderer` (EGL, OSMesa or GLFW: whatever ``MUJOCO_GL`` chose
-before MuJoCo was imported, see :func:`jet_mj.record.choose_gl_backend`).
+before MuJoCo was imported, see :func:`jet_mj.gl_backend.choose_gl_backend`,
+called here before MuJoCo is imported).
 
 Each frame is the 3-D scene plus, drawn into it as user geoms, the planned
 paths, the NBV goals, the fields of view, the tracks' 3-sigma ellipses, the
@@ -50,11 +51,15 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-import mujoco
-import numpy as np
+from jet_mj.gl_backend import choose_gl_backend
 
-from jet_mj.atomic_io import write_json_atomic
-from jet_mj.record import (
+choose_gl_backend()  # a renderer: before MuJoCo is imported (it reads MUJOCO_GL once)
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+from jet_mj.atomic_io import write_json_atomic  # noqa: E402
+from jet_mj.record import (  # noqa: E402
     DETECTION_COLOUR,
     HEAT_LUT,
     ROLE_COLOURS,
@@ -69,9 +74,9 @@ from jet_mj.record import (
     role_colour,
     role_kind,
 )
-from jet_mj.record.snapshot import StepSnapshot
-from jet_mj.scenario import Scenario
-from jet_mj.sensing.detector import DetectionModel
+from jet_mj.record.snapshot import StepSnapshot  # noqa: E402
+from jet_mj.scenario import Scenario  # noqa: E402
+from jet_mj.sensing.detector import DetectionModel  # noqa: E402
 
 
 class VideoError(RuntimeError):
