@@ -95,6 +95,21 @@ def test_a_bad_spec_is_exit_2_with_one_line(example_env, spec: str, reason: str)
     assert "Traceback" not in done.stderr
 
 
+@pytest.mark.slow
+def test_step_by_step_drives_an_episode(example_env) -> None:
+    py, cwd, env = example_env
+    done = subprocess.run([str(py), str(EXAMPLES / "step_by_step.py"), "--planner", "my_planner",
+                           "--duration", "2", "--every", "1", "--hold-every", "7"],
+                          cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    lines = done.stdout.splitlines()
+    assert lines[0].startswith("paper-multi: 5 robots, 3 OIs, planner my_planner, 20 steps")
+    steps = [line for line in lines if line.startswith("t=")]
+    assert len(steps) == 20 and lines[-1].startswith("done: ")
+    held = [k for k, line in enumerate(steps) if "'held'" in line]
+    assert held == [6, 13], held  # the plans given to Episode.step
+
+
 def test_the_example_planner_is_about_sixty_lines() -> None:
     text = (EXAMPLES / "my_planner" / "my_planner" / "planner.py").read_text()
     code = [line for line in text.splitlines() if line.strip()]
