@@ -38,8 +38,8 @@ class TeamEnv(gymnasium.Env):
     Action: ``Box(-1, 1, (n, 2), float32)``, each robot's target point in
     normalised arena coordinates. Observation: the team's ``Dict``
     (:func:`~jet_mj.envs.observation.team_space`). Seeding: ``reset(seed=s)``
-    runs the episode of root seed ``s`` (the episode ``jet-mj run --seed s``
-    would run under a planner); ``reset()`` draws the next root seed from the
+    runs the episode of root seed ``s`` (the start states and random streams of
+    ``jet-mj run --seed s``); ``reset()`` draws the next root seed from the
     env's ``np_random``. Identical seeds and actions give identical rollouts.
     """
 
