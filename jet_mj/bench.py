@@ -69,25 +69,27 @@ import platform
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from jet_mj.bench_figure import BENCH_FIGURE, plot_bench
+from jet_mj.bench_goals import GOALS, lookup
 from jet_mj.metrics import (  # numpy only: MuJoCo is not loaded yet
     PATH_HEALTH_METRICS,
     WALL_STAGES,
     metrics_digest,
     wall_breakdown,
 )
+from jet_mj.record.figures import save_figure
 
-__all__ = ["DrakePathOCP", "GOALS", "REQUIRED_KEYS", "drake_status", "format_table",
-           "run_bench"]
+__all__ = ["BENCH_FIGURE", "DrakePathOCP", "GOALS", "REQUIRED_KEYS", "drake_status",
+           "format_table", "lookup", "run_bench"]
 
 BENCH_FILE = "bench.json"
-BENCH_FIGURE = "bench"  # -> bench.png and bench.svg (jet_mj.record.figures.plot_bench)
 SCHEMA_VERSION = 1
 
 # Keys (dotted paths) every bench.json has; DRAKE and video ones may be null with a reason.
@@ -121,24 +123,6 @@ REFERENCE_OVERRIDES: tuple[str, ...] = ("estimation.track_walls=false",)
 # Processes for the path solves of the bench's pooled episode (the machine's 2 cores).
 # The goals are judged on the default, serial episode; the pooled one is reported beside.
 PATH_WORKERS = 2
-
-# name -> (description, dotted key, comparison, threshold)
-GOALS: dict[str, tuple[str, str, str, float]] = {
-    "path_ocp_vs_drake": ("path OCP median <= DRAKE+SNOPT median (ratio ours/DRAKE)",
-                          "path_ocp.ratio_median", "<=", 1.0),
-    "path_ocp_p95": ("path OCP p95 <= 10 ms", "path_ocp.p95_ms", "<=", 10.0),
-    "cycle_n5_p50": ("planning step n=5 p50 <= 15 ms", "cycle.n5.p50_ms", "<=", 15.0),
-    "cycle_n5_p95": ("planning step n=5 p95 <= 50 ms", "cycle.n5.p95_ms", "<=", 50.0),
-    "step_n5_p50": ("planning + belief update n=5 p50 <= 25 ms", "step.n5.p50_ms", "<=", 25.0),
-    "cycle_n20_scaling": ("planning step p50 n=20 <= 4.5 x n=5", "cycle.n20_over_n5", "<=",
-                          4.5),
-    "episode_rtf": ("episode >= 5x real time (no Rerun, no video)",
-                    "episode.realtime_factor", ">=", 5.0),
-    "episode_rtf_rerun": ("episode >= 3x real time with Rerun",
-                          "episode.rerun.realtime_factor", ">=", 3.0),
-    "montecarlo_scaling": ("Monte Carlo 2 workers >= 1.8x the throughput of 1",
-                           "montecarlo.speedup", ">=", 1.8),
-}
 
 # Pose noise per re-plan in the OCP sequences (as in path.py's benchmark notes).
 _NOISE_XY_M = 0.003
@@ -268,16 +252,6 @@ def _environment() -> dict[str, Any]:
         "note": ("wall times (time.perf_counter); the reference machine has 2 cores shared "
                  "with other jobs, see load_average_*"),
     }
-
-
-def lookup(d: Mapping[str, Any], dotted: str) -> Any:
-    """``d["a"]["b"]`` for ``"a.b"``; ``None`` where a part is missing."""
-    cur: Any = d
-    for part in dotted.split("."):
-        if not isinstance(cur, Mapping) or part not in cur:
-            return None
-        cur = cur[part]
-    return cur
 
 
 def _finite_or_none(v: Any) -> Any:
@@ -1474,7 +1448,7 @@ def run_bench(out_dir: Path, *, quick: bool = False,
     """Run the benchmark; write ``out_dir / bench.json`` and its figure ``bench.png`` / ``.svg``.
 
     Both are written atomically, the figure after the JSON
-    (:func:`jet_mj.record.figures.plot_bench`).
+    (:func:`jet_mj.bench_figure.plot_bench`).
 
     Parameters
     ----------
@@ -1510,8 +1484,6 @@ def run_bench(out_dir: Path, *, quick: bool = False,
     bench["goals"] = _goals(bench)
     bench = _finite_or_none(bench)
     write_json_atomic(out_dir / BENCH_FILE, bench)
-    from jet_mj.record.figures import plot_bench, save_figure
-
     save_figure(plot_bench(bench), out_dir / BENCH_FIGURE)
     return bench
 

@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 
 from controllers import Reference
+from jet_mj.belief.track_info import TrackInfo
+from jet_mj.bench_figure import plot_bench
 from jet_mj.cli import main
 from jet_mj.gaussians import GaussianMixture
-from jet_mj.planning.base import TrackInfo
 from jet_mj.record.figures import (
     TRAJECTORY_VERSION,
     MetricSummary,
@@ -24,7 +25,6 @@ from jet_mj.record.figures import (
     mean_ci95,
     multi_robot_snapshot,
     multi_robot_snapshot_from_step,
-    plot_bench,
     plot_covariance_distribution,
     plot_monte_carlo,
     plot_multi_robot,

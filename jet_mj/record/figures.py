@@ -17,15 +17,12 @@ Two halves:
   - :func:`plot_covariance_distribution` -- Fig. SigmaSS: PMF and CDF of
     covariance norms;
   - :func:`plot_monte_carlo` -- planners side by side, each metric with its
-    95 % interval (:func:`mean_ci95`);
-  - :func:`plot_bench` -- a ``bench.json`` at a glance: every speed goal
-    against its threshold, the planning step against the team size, the path
-    OCP against DRAKE + SNOPT, and the episode's real-time factors.
+    95 % interval (:func:`mean_ci95`).
 
 Every figure is a :class:`matplotlib.figure.Figure` built without pyplot
 (no global state, safe in worker processes); :func:`save_figure` writes it
-atomically. ``python -m jet_mj.record.figures docs-images`` regenerates the
-images under ``docs/images/``.
+atomically. The bench's figure is :mod:`jet_mj.bench_figure`'s; the images under
+``docs/images/`` are :mod:`jet_mj.docs_images`'s.
 """
 
 from __future__ import annotations
@@ -35,7 +32,7 @@ import math
 import os
 import sys
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -53,6 +50,7 @@ from jet_mj.record import (
 )
 from jet_mj.record.snapshot import StepSnapshot
 from jet_mj.scenario import Scenario
+from jet_mj.sensing.detector import DetectionModel
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from matplotlib.axes import Axes
@@ -196,8 +194,6 @@ class TrajectoryRecorder:
         if heatmap_every < 1 or plan_samples < 2 or not heatmap_cell_m > 0:
             raise ValueError("TrajectoryRecorder: heatmap_every >= 1, plan_samples >= 2 and "
                              "heatmap_cell_m > 0 are required")
-        from jet_mj.sensing.detector import DetectionModel
-
         self._path = Path(path)
         self._scenario = scenario
         self._every = heatmap_every
@@ -883,229 +879,17 @@ def plot_monte_carlo(summary: Mapping[str, Mapping[str, MetricSummary | Sequence
     return fig
 
 
-def plot_bench(bench: Mapping[str, Any]) -> Figure:
-    """A ``bench.json`` (:func:`jet_mj.bench.run_bench`) at a glance, four panels.
-
-    - *Goals*: each goal's margin, ``value / threshold`` for an upper bound and
-      ``threshold / value`` for a lower bound, so that 1 is the threshold and
-      anything left of it passes (log scale; green pass, red fail, grey not
-      measured), labelled with the value and the threshold.
-    - *Planning step against the team size*: p50 and p95 of the planning step
-      (assignment + NBV + every path) and of the step with the belief update,
-      for each ``n``, with the n = 5 goals and the n = 20 scaling bound
-      (4.5 x the n = 5 p50) as markers.
-    - *Path OCP*: median and p95 per solve, ours and DRAKE + SNOPT, warm and
-      cold (DRAKE bars missing when it was not installed).
-    - *Episode*: real-time factors of the 60 s episode without recorders, with
-      the path functions interpreted, with Rerun and with video, and the 5x and
-      3x goals.
-
-    Missing figures (``None``) are left out, never drawn as zero.
-    """
-    from jet_mj.bench import GOALS, lookup
-
-    def get(dotted: str) -> float | None:
-        v = lookup(bench, dotted)
-        return v if isinstance(v, int | float) and math.isfinite(v) else None
-
-    fig = new_figure(11.0, 7.5)
-    (ax_goal, ax_n), (ax_ocp, ax_ep) = fig.subplots(2, 2)
-
-    # Goals.
-    goals = bench.get("goals") or {}
-    for row, (name, (_desc, key, op, thr)) in enumerate(GOALS.items()):
-        value = get(key)
-        if value is None or value <= 0:
-            ax_goal.text(1.0, row, "  not measured", va="center", fontsize=7, color="0.4")
-            continue
-        margin = value / thr if op == "<=" else thr / value
-        passed = (goals.get(name) or {}).get("pass")
-        passed = margin <= 1.0 if passed is None else passed
-        ax_goal.barh(row, margin, color="#2ca02c" if passed else "#d62728", height=0.6)
-        ax_goal.text(margin, row, f"  {value:.3g} vs {thr:g}", va="center", fontsize=7)
-    ax_goal.set_yticks(range(len(GOALS)), [g[0] for g in GOALS.values()], fontsize=7)
-    ax_goal.invert_yaxis()
-    ax_goal.set_xscale("log")
-    ax_goal.axvline(1.0, color="0.2", lw=1)
-    lo, hi = ax_goal.get_xlim()
-    ax_goal.set_xlim(min(lo, 0.05), max(hi, 10.0))
-    ax_goal.set_xlabel("measured / goal (left of 1 passes)")
-    ax_goal.set_title("speed goals", fontsize=10)
-
-    # Planning step against n.
-    ns = sorted(int(k[1:]) for k in (bench.get("cycle") or {}) if k[1:].isdigit())
-    for section, colour, what in (("cycle", "C0", "planning step"),
-                                  ("step", "C1", "step with belief update")):
-        for stat, style in (("p50_ms", "o-"), ("p95_ms", "s--")):
-            pts = [(n, get(f"{section}.n{n}.{stat}")) for n in ns]
-            pts = [(n, v) for n, v in pts if v is not None]
-            if pts:
-                ax_n.plot(*zip(*pts, strict=True), style, color=colour, ms=4,
-                          label=f"{what} {stat[:3]}")
-    for key, mark, text in (("cycle_n5_p50", "v", "goal p50"), ("cycle_n5_p95", "^", "goal p95"),
-                            ("step_n5_p50", "D", "goal p50 with belief")):
-        ax_n.plot([5], [GOALS[key][3]], mark, color="k", mfc="none", ms=7, label=text)
-    p5 = get("cycle.n5.p50_ms")
-    if p5 is not None and 20 in ns:
-        ax_n.plot([20], [GOALS["cycle_n20_scaling"][3] * p5], "x", color="k", ms=7,
-                  label="n = 20 bound (4.5 x n = 5 p50)")
-    ax_n.set_xscale("log")
-    ax_n.set_yscale("log")
-    if ns:
-        ax_n.set_xticks(ns, [str(n) for n in ns])
-    ax_n.set_xlabel("robots n (m = min(3, n) tracked OIs)")
-    ax_n.set_ylabel("ms")
-    ax_n.legend(fontsize=6, loc="upper left")
-    ax_n.grid(alpha=0.3, which="both")
-    ax_n.set_title("planning step against the team size", fontsize=10)
-
-    # Path OCP.
-    groups = [("warm", "path_ocp.warm"), ("cold", "path_ocp.cold")]
-    width = 0.38
-    for g, (_, key) in enumerate(groups):
-        for s, (side, colour) in enumerate((("ours", "C0"), ("drake", "C3"))):
-            med, p95 = get(f"{key}.{side}_median_ms"), get(f"{key}.{side}_p95_ms")
-            if med is None:
-                continue
-            x = g + (s - 0.5) * width
-            ax_ocp.bar(x, med, width=width * 0.9, color=colour,
-                       label=("ours (CasADi + IPOPT)" if side == "ours" else "DRAKE + SNOPT")
-                       if g == 0 else None)
-            if p95 is not None:
-                ax_ocp.plot([x], [p95], "_", color="k", ms=14, mew=1.5,
-                            label="p95" if g == 0 and s == 0 else None)
-            ax_ocp.text(x, med, f"{med:.3g}", ha="center", va="bottom", fontsize=7)
-    ax_ocp.axhline(GOALS["path_ocp_p95"][3], color="0.3", ls=":", lw=1,
-                   label="p95 goal (warm)")
-    ax_ocp.set_xticks(range(len(groups)), [f"{g[0]} solves" for g in groups])
-    ax_ocp.set_yscale("log")
-    lo, hi = ax_ocp.get_ylim()  # the goal line is not part of autoscaling
-    ax_ocp.set_ylim(min(lo, 0.5 * GOALS["path_ocp_p95"][3]), hi)
-    ax_ocp.set_ylabel("ms per solve (median bar)")
-    ax_ocp.legend(fontsize=7)
-    ax_ocp.set_title("path OCP, the same problems", fontsize=10)
-
-    # Episode.
-    bars = [("no recorders", "episode.realtime_factor"),
-            ("paths interpreted", "episode.interpreted.realtime_factor"),
-            ("path workers", "episode.path_workers.realtime_factor"),
-            ("Rerun", "episode.rerun.realtime_factor"),
-            ("video", "episode.video.realtime_factor")]
-    for i, (_, key) in enumerate(bars):
-        v = get(key)
-        if v is not None:
-            ax_ep.bar(i, v, color="0.55", width=0.6)  # neutral: the goal lines judge
-            ax_ep.text(i, v, f"{v:.2f}x", ha="center", va="bottom", fontsize=7)
-    ax_ep.axhline(GOALS["episode_rtf"][3], color="0.3", ls="--", lw=1, label="goal, no recorders")
-    ax_ep.axhline(GOALS["episode_rtf_rerun"][3], color="0.3", ls=":", lw=1,
-                  label="goal with Rerun")
-    ax_ep.axhline(1.0, color="0.6", lw=0.8)
-    ax_ep.set_xticks(range(len(bars)), [b[0] for b in bars], fontsize=7, rotation=12)
-    ax_ep.set_ylabel("simulated s per wall s")
-    ax_ep.legend(fontsize=7)
-    sim = get("episode.sim_s")
-    ax_ep.set_title(f"episode real-time factor ({sim:g} s paper-multi)" if sim else
-                    "episode real-time factor", fontsize=10)
-
-    when = " ".join(str(bench[k]) for k in ("date", "cpu") if bench.get(k))
-    quick = " (quick run: not a benchmark)" if bench.get("quick") else ""
-    fig.suptitle(f"jet-mj bench {when}{quick}".strip(), fontsize=11)
-    return fig
-
-
-# ---------------------------------------------------------------------------
-# docs/images
-# ---------------------------------------------------------------------------
-
-
-def make_docs_images(out_dir: str | os.PathLike[str] = "docs/images", *,
-                     scenario: str = "paper-multi", seed: int = 0, duration_s: float = 8.0,
-                     still_at_s: float = 8.0,
-                     log: Callable[[str], None] = lambda m: print(m, file=sys.stderr)
-                     ) -> list[Path]:
-    """Run a short episode and write ``video_frame.png``, ``run_trajectory.png``,
-    ``run_timeseries.png`` and ``multi_robot.png`` into ``out_dir``.
-
-    Needs an OpenGL backend for the video frame (see
-    :func:`jet_mj.gl_backend.choose_gl_backend`, called here before MuJoCo loads).
-    """
-    from jet_mj.gl_backend import choose_gl_backend
-
-    choose_gl_backend()
-    import tempfile
-
-    from jet_mj.episode import run_episode, spawn_rngs
-    from jet_mj.record.video import VideoParams, VideoRecorder
-    from jet_mj.scenario import load_scenario, resolve
-
-    out = Path(out_dir)
-    sc = load_scenario(scenario, [f"seed={seed}", f"duration_s={duration_s}"])
-    sc = resolve(sc, spawn_rngs(sc.seed)["scenario"])
-    still: dict[str, np.ndarray] = {}
-
-    def grab(t: float, frame: np.ndarray) -> None:
-        if t <= still_at_s + 1e-9:
-            still["frame"] = frame.copy()
-
-    with tempfile.TemporaryDirectory() as tmp:
-        traj_rec = TrajectoryRecorder(Path(tmp) / "trajectory.npz", sc)
-        video = VideoRecorder(Path(tmp) / "video.mp4", sc, VideoParams(progress=False),
-                              on_frame=grab)
-        log(f"docs-images: running {scenario} seed {seed} for {duration_s} s ...")
-        try:
-            run_episode(sc, recorders=[traj_rec, video])
-        except BaseException:
-            video.abort()
-            raise
-        video.close()
-        traj_rec.close()
-        traj = load_trajectory(tmp)
-    import imageio.v3 as iio
-
-    out.mkdir(parents=True, exist_ok=True)
-    buf = io.BytesIO()
-    iio.imwrite(buf, still["frame"], extension=".png")
-    paths = [write_bytes_atomic(out / "video_frame.png", buf.getvalue())]
-    paths += save_figure(plot_run_trajectory(traj), out / "run_trajectory", ("png",))
-    paths += save_figure(plot_run_timeseries(traj), out / "run_timeseries", ("png",))
-    snaps = [multi_robot_snapshot(traj, t) for t in (0.0, 2.0, min(8.0, duration_s))]
-    paths += save_figure(plot_multi_robot(snaps, obstacles=traj.obstacles),
-                         out / "multi_robot", ("png",))
-    for p in paths:
-        log(f"docs-images: wrote {p}")
-    return paths
-
-
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m jet_mj.record.figures docs-images [--out DIR]``, ``plot RUN_DIR`` or
-    ``bench BENCH_JSON [--out STEM]`` (redraw a bench figure, e.g. for ``docs/images``)."""
+    """``python -m jet_mj.record.figures plot RUN_DIR``: redraw a run's figures."""
     import argparse
 
     parser = argparse.ArgumentParser(prog="python -m jet_mj.record.figures")
     sub = parser.add_subparsers(dest="command", required=True)
-    docs = sub.add_parser("docs-images", help="regenerate docs/images/*.png")
-    docs.add_argument("--out", default="docs/images")
-    docs.add_argument("--duration", type=float, default=8.0)
     plot = sub.add_parser("plot", help="redraw a run's figures (same as `jet-mj plot`)")
     plot.add_argument("run_dir")
-    bench = sub.add_parser("bench", help="redraw a bench.json's figure")
-    bench.add_argument("bench_json")
-    bench.add_argument("--out", default=None, help="file stem (default: beside the JSON)")
     args = parser.parse_args(argv)
-    if args.command == "docs-images":
-        make_docs_images(args.out, duration_s=args.duration, still_at_s=args.duration)
-    elif args.command == "bench":
-        import json
-
-        src = Path(args.bench_json)
-        from jet_mj.bench import BENCH_FIGURE
-
-        stem = args.out if args.out is not None else src.with_name(BENCH_FIGURE)
-        for p in save_figure(plot_bench(json.loads(src.read_text())), stem):
-            print(p)
-    else:
-        for p in plot_run(args.run_dir):
-            print(p)
+    for p in plot_run(args.run_dir):
+        print(p)
     return 0
 
 
