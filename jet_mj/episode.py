@@ -415,8 +415,8 @@ class Episode:
         self._move_targets()
         detections = self._sense(t_s)
         belief_step = self._estimate(t_s, detections)
-        self._plan = self._decide(t_s, belief_step, plan)
-        snapshot = self._act(t_s, detections)
+        self._plan = self._planning(t_s, belief_step, plan)
+        snapshot = self._control_ticks(t_s, detections)
         self._k += 1
         return snapshot
 
@@ -471,7 +471,7 @@ class Episode:
         self._oi_means = np.array([t.mean for t in confirmed]).reshape(-1, 4)
         return step
 
-    def _decide(self, t_s: float, belief_step: BeliefStep, given: Plan | None) -> Plan:
+    def _planning(self, t_s: float, belief_step: BeliefStep, given: Plan | None) -> Plan:
         """The planner's references from the estimates (or the ``given`` plan)."""
         planner, faults = self._planner, self._faults
         tic = time.perf_counter()
@@ -492,7 +492,7 @@ class Episode:
         faults.planned(planner, t_s, previous, plan, set(self._track_ids))
         return plan
 
-    def _act(self, t_s: float, detections: list[Detection]) -> StepSnapshot:
+    def _control_ticks(self, t_s: float, detections: list[Detection]) -> StepSnapshot:
         """The control ticks of the step, each followed by its physics and odometry."""
         snapshot = None
         for c in range(self._controls_per_step):

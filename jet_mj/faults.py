@@ -1,9 +1,10 @@
 """Fault injection: the schedule of a scenario's ``[[faults]]`` and what each does.
 
 A scenario lists faults (:class:`~jet_mj.scenario.FaultConfig`), each active
-on ``[start_s, start_s + duration_s)``. Every planning step the episode asks
+on ``[start_s, start_s + duration_s)``. Every planning step the episode's
+injector (:class:`~jet_mj.fault_injection.ScheduledFaults`) asks
 :meth:`FaultSchedule.at` what is faulty now (an :class:`ActiveFaults`) and
-applies it at the one place each fault lives:
+applies it at the named point of the step where each fault lives:
 
 ==========================  ==============================================================
 kind                        effect
@@ -26,9 +27,9 @@ kind                        effect
 ==========================  ==============================================================
 
 Everything random (corrupt values, where extra OIs enter) is drawn from the
-episode's ``faults`` stream, so scenarios without faults draw exactly what they
-drew before this module existed. The schedule also keeps per-fault counters,
-reported in ``metrics.json`` under ``faults`` (:meth:`FaultSchedule.report`).
+episode's ``faults`` stream, so faults never shift another stream's draws. The
+schedule also keeps per-fault counters, reported in ``metrics.json`` under
+``faults`` (:meth:`FaultSchedule.report`).
 """
 
 from __future__ import annotations
