@@ -28,8 +28,9 @@ def test_gymnasium_check_env_passes(env_id: str) -> None:
         env.close()
 
 
-def test_pettingzoo_parallel_api_test_passes() -> None:
-    env = TeamParallelEnv("paper-multi", duration_s=1.0)
+@pytest.mark.parametrize("scenario", sorted(ENV_IDS.values()))
+def test_pettingzoo_parallel_api_test_passes(scenario: str) -> None:
+    env = TeamParallelEnv(scenario, duration_s=1.0)
     try:
         parallel_api_test(env, num_cycles=100)
     finally:
