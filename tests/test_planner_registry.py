@@ -100,9 +100,16 @@ def _scenario(spec: str):
     return scenario_from_dict({"planner": {"name": spec}})
 
 
-def test_every_bundled_name_resolves() -> None:
+@pytest.mark.parametrize("name", PLANNERS)
+def test_every_bundled_name_builds_its_planner(name: str) -> None:
     assert set(BUNDLED) == set(PLANNERS)
-    assert isinstance(make_planner(_scenario("placeholder")), CirclePlanner)
+    planner = make_planner(scenario_from_dict({"robots": {"count": 2},
+                                               "planner": {"name": name}}))
+    assert planner.name == name
+    if name == "placeholder":
+        assert isinstance(planner, CirclePlanner)
+    if hasattr(planner, "close"):
+        planner.close()
 
 
 def test_import_spec_uses_from_scenario_and_passes_path_workers(user_module: str) -> None:

@@ -69,7 +69,7 @@ BUNDLED: dict[str, PlannerFactory] = {
     "jet": lambda s, *, path_workers=1: JetPlanner(s, path_workers=path_workers),
     "greedy-nbv": lambda s, *, path_workers=1: JetPlanner(s, greedy=True,
                                                           path_workers=path_workers),
-    "lawnmower": lambda s, *, path_workers=1: SweepPlanner(s),
+    "lawnmower": lambda s, *, path_workers=1: SweepPlanner(s, explore_first=False),
     "explore-then-track": lambda s, *, path_workers=1: SweepPlanner(s, explore_first=True),
     "placeholder": lambda s, *, path_workers=1: CirclePlanner(s),
 }
