@@ -34,6 +34,10 @@ def example_env(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, d
     Path(site, "_jet_mj_base.pth").write_text(f"import site; site.addsitedir({ours!r})\n")
     subprocess.run([str(py), "-m", "pip", "install", "--no-deps", "-q",
                     str(EXAMPLES / "my_planner")], check=True, timeout=600)
+    # The console script as pip writes it for jet-mj's [project.scripts], on this venv.
+    exe = env_dir / "bin" / "jet-mj"
+    exe.write_text(f"#!{py}\nimport sys\nfrom jet_mj.cli import main\nsys.exit(main())\n")
+    exe.chmod(0o755)
     elsewhere = base / "elsewhere"
     elsewhere.mkdir()
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
@@ -43,7 +47,7 @@ def example_env(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, d
 
 def _jet_mj(example_env: tuple[Path, Path, dict], *args: str) -> subprocess.CompletedProcess:
     py, cwd, env = example_env
-    return subprocess.run([str(py), "-m", "jet_mj.cli", *args], cwd=cwd, env=env,
+    return subprocess.run([str(py.parent / "jet-mj"), *args], cwd=cwd, env=env,
                           capture_output=True, text=True, timeout=900)
 
 
