@@ -4,7 +4,8 @@ Each robot's action is a point in the arena in normalised coordinates,
 ``a in [-1, 1]^2``: ``a = (-1, -1)`` is the free floor's lower-left corner and
 ``(1, 1)`` its upper-right one, where the free floor is the arena shrunk by the
 robot footprint plus :attr:`ActionParams.wall_margin_m`. The robot is given a
-straight-line reference from its *estimated* pose towards that point, at
+straight-line reference from its *estimated* pose (after the step's sensing and
+estimation, where a planner plans) towards that point, at
 ``speed_fraction`` of its top speed, stopping on it; the trajectory tracker and
 the collision guard turn it into wheel commands for the next ``planner.dt_s``,
 as they do for a planner's references. A new action replaces it every step.
@@ -43,18 +44,30 @@ class ActionParams:
                              "must be >= 0")
 
 
+def _free_floor(scenario: Scenario, params: ActionParams) -> tuple[np.ndarray, np.ndarray]:
+    """(centre, half extents) of the rectangle the actions map onto, m."""
+    xmin, xmax, ymin, ymax = scenario.arena.bounds
+    pad = scenario.robots.footprint_radius_m + params.wall_margin_m
+    return (np.array([(xmin + xmax) / 2, (ymin + ymax) / 2]),
+            np.array([(xmax - xmin) / 2 - pad, (ymax - ymin) / 2 - pad]))
+
+
 def target_points(scenario: Scenario, actions: np.ndarray,
                   params: ActionParams = ActionParams()) -> np.ndarray:
     """Normalised actions (n, 2) in [-1, 1] -> target points (n, 2) on the free floor, m.
 
     Values outside [-1, 1] are clipped.
     """
-    xmin, xmax, ymin, ymax = scenario.arena.bounds
-    pad = scenario.robots.footprint_radius_m + params.wall_margin_m
-    centre = np.array([(xmin + xmax) / 2, (ymin + ymax) / 2])
-    half = np.array([(xmax - xmin) / 2 - pad, (ymax - ymin) / 2 - pad])
+    centre, half = _free_floor(scenario, params)
     a = np.clip(np.asarray(actions, dtype=float).reshape(-1, 2), -1.0, 1.0)
     return centre + a * half
+
+
+def hold_actions(scenario: Scenario, xy: np.ndarray,
+                 params: ActionParams = ActionParams()) -> np.ndarray:
+    """The actions (n, 2) whose target points are the points ``xy`` (n, 2), clipped to [-1, 1]."""
+    centre, half = _free_floor(scenario, params)
+    return np.clip((np.asarray(xy, dtype=float).reshape(-1, 2) - centre) / half, -1.0, 1.0)
 
 
 def point_references(poses: np.ndarray, points: np.ndarray, t_s: float, dt_s: float,

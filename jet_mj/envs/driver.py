@@ -21,13 +21,29 @@ from jet_mj.scenario import Scenario, load_scenario
 
 
 class PolicyPlanner:
-    """The planner of an env's episode: the policy's actions are every step's plan."""
+    """The planner of an env's episode: it turns the policy's actions into the step's plan.
+
+    The env sets :attr:`actions` before each step; :meth:`plan` is then called by
+    the episode after the step's sensing and estimation, so the references start
+    from the freshest pose estimates, as a planner's do.
+
+    Parameters
+    ----------
+    params : how a target point becomes a reference.
+    """
 
     name = "policy"
 
+    def __init__(self, params: ActionParams) -> None:
+        self.params = params
+        self.actions: np.ndarray | None = None
+
     def plan(self, info: PlanningInfo) -> Plan:
-        """Never called: the env gives :meth:`Episode.step` its plan."""
-        raise RuntimeError("the env's episode is stepped with the policy's plan")
+        """The straight-line references to the target points of :attr:`actions`."""
+        if self.actions is None:
+            raise RuntimeError("PolicyPlanner: no actions for this step")
+        actions, self.actions = self.actions, None
+        return action_plan(info.scenario, info.robot_poses, actions, info.t_s, self.params)
 
     def summary(self) -> dict[str, float]:
         """No solver: nothing to count."""
@@ -83,7 +99,8 @@ class EpisodeDriver:
         self.observer = Observer(scenario, config.observation)
         control_dt = scenario.physics.control_dt_s
         self.counter = EventCounter(scenario.planner.horizon_steps, control_dt)
-        self.episode = Episode(scenario, planner=PolicyPlanner(), recorders=(self.counter,))
+        self.planner = PolicyPlanner(config.action)
+        self.episode = Episode(scenario, planner=self.planner, recorders=(self.counter,))
         self.fps = int(round(1.0 / scenario.planner.dt_s))
         self._video: VideoRecorder | None = None
         self._snap: StepSnapshot | None = None
@@ -119,8 +136,8 @@ class EpisodeDriver:
         a = np.asarray(actions, dtype=float).reshape(self.n_robots, 2)
         if not np.all(np.isfinite(a)):
             raise ValueError("actions: must be finite")
-        plan = action_plan(ep.scenario, ep.belief.robot_poses(), a, ep.t_s, self.config.action)
-        self._snap = ep.step(plan)
+        self.planner.actions = a
+        self._snap = ep.step()
         events = self.counter.count(self._snap)
         if self._video is not None:
             self._video.log_step(self._snap)

@@ -9,7 +9,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from jet_mj.envs.action import ActionParams
+from jet_mj.envs.action import ActionParams, hold_actions
 from jet_mj.envs.driver import EnvConfig, EpisodeDriver
 from jet_mj.envs.observation import ObservationParams, Observer, agent_space, team_space
 from jet_mj.envs.reward import RewardWeights
@@ -91,13 +91,9 @@ class TeamParallelEnv(ParallelEnv):
         return self._observations(team), {a: {"seed": root, "t_s": 0.0} for a in self.agents}
 
     def _hold(self, i: int) -> np.ndarray:
-        """The normalised action that keeps robot ``i`` where it believes it is."""
-        s = self._driver.scenario
-        xmin, xmax, ymin, ymax = s.arena.bounds
-        pad = s.robots.footprint_radius_m + self._driver.config.action.wall_margin_m
+        """The action that keeps robot ``i`` where it believes it is."""
         xy = self.episode.belief.robot_poses()[i, :2]
-        half = np.array([(xmax - xmin) / 2 - pad, (ymax - ymin) / 2 - pad])
-        return np.clip((xy - [(xmin + xmax) / 2, (ymin + ymax) / 2]) / half, -1.0, 1.0)
+        return hold_actions(self._driver.scenario, xy, self._driver.config.action)[0]
 
     def step(self, actions: dict[str, np.ndarray]) -> tuple[dict, dict, dict, dict, dict]:
         """One planning step with every agent's target point."""
