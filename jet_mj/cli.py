@@ -217,7 +217,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from jet_mj.atomic_io import write_json_atomic, write_text_atomic
     from jet_mj.episode import run_episode, spawn_rngs
     from jet_mj.metrics import wall_breakdown
-    from jet_mj.record.figures import TrajectoryRecorder
+    from jet_mj.record.trajectory import TrajectoryRecorder
     from jet_mj.scenario import dump_scenario, resolve
 
     # Resolve once here so the recorders see the same poses as the episode
@@ -304,7 +304,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
-    from jet_mj.record.figures import TrajectoryError, plot_run
+    from jet_mj.record.figures import plot_run
+    from jet_mj.record.trajectory import TrajectoryError
 
     if args.out is not None:
         _writable_out(args.out)

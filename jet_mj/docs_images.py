@@ -25,14 +25,13 @@ import numpy as np  # noqa: E402
 from jet_mj.atomic_io import write_bytes_atomic  # noqa: E402
 from jet_mj.episode import run_episode, spawn_rngs  # noqa: E402
 from jet_mj.record.figures import (  # noqa: E402
-    TrajectoryRecorder,
-    load_trajectory,
     multi_robot_snapshot,
     plot_multi_robot,
     plot_run_timeseries,
     plot_run_trajectory,
     save_figure,
 )
+from jet_mj.record.trajectory import TrajectoryRecorder, load_trajectory  # noqa: E402
 from jet_mj.record.video import VideoParams, VideoRecorder  # noqa: E402
 from jet_mj.scenario import load_scenario, resolve  # noqa: E402
 

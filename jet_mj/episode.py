@@ -437,7 +437,7 @@ class Episode:
 
     def _estimate(self, t_s: float, detections: list[Detection]) -> BeliefStep:
         """Fuse the due position fixes and the detections; score the belief."""
-        belief, faults, acc = self._belief, self._faults, self._acc
+        belief, faults = self._belief, self._faults
         tic = time.perf_counter()
         if belief.fix_due(t_s):
             fixes = np.array([measure_position_fix(xy, belief.localization_params,
@@ -453,6 +453,12 @@ class Episode:
              for d in detections], self._corrupt_cov)
         step = belief.update(t_s, measurements, sensing=faults.sensing_mask)
         self._stage["estimation"] += time.perf_counter() - tic
+        self._score_estimates(t_s, step)
+        return step
+
+    def _score_estimates(self, t_s: float, step: BeliefStep) -> None:
+        """The estimation metrics of this step, against the truth."""
+        belief, acc = self._belief, self._acc
         acc.belief(step.untracked_ms, belief.untracked.n_components)
         for event in step.confirmed:
             acc.confirmed(t_s, event.track_id, event.position_mean_m, self._truth_xy)
@@ -466,10 +472,9 @@ class Episode:
         err_pose = belief.robot_poses() - self._world.robot_poses()
         err_pose[:, 2] = (err_pose[:, 2] + np.pi) % (2 * np.pi) - np.pi
         acc.localization(err_pose, belief.robot_covs())
-        faults.estimated(t_s, np.hypot(err_pose[:, 0], err_pose[:, 1]))
+        self._faults.estimated(t_s, np.hypot(err_pose[:, 0], err_pose[:, 1]))
         self._track_ids = [t.id for t in confirmed]
         self._oi_means = np.array([t.mean for t in confirmed]).reshape(-1, 4)
-        return step
 
     def _planning(self, t_s: float, belief_step: BeliefStep, given: Plan | None) -> Plan:
         """The planner's references from the estimates (or the ``given`` plan)."""

@@ -15,13 +15,9 @@ from jet_mj.bench_figure import plot_bench
 from jet_mj.cli import main
 from jet_mj.gaussians import GaussianMixture
 from jet_mj.record.figures import (
-    TRAJECTORY_VERSION,
     MetricSummary,
     MultiRobotSnapshot,
     SingleRobotPanel,
-    TrajectoryError,
-    TrajectoryRecorder,
-    load_trajectory,
     mean_ci95,
     multi_robot_snapshot,
     multi_robot_snapshot_from_step,
@@ -35,6 +31,12 @@ from jet_mj.record.figures import (
     summarise_runs,
 )
 from jet_mj.record.snapshot import DetectionRecord, StepSnapshot
+from jet_mj.record.trajectory import (
+    TRAJECTORY_VERSION,
+    TrajectoryError,
+    TrajectoryRecorder,
+    load_trajectory,
+)
 from jet_mj.scenario import Scenario, scenario_from_dict
 
 EXTENT = (-6.0, 6.0, -6.0, 6.0)

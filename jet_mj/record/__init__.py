@@ -3,7 +3,8 @@
 * :mod:`jet_mj.record.snapshot` -- what recorders see (:class:`StepSnapshot`, ``Recorder``);
 * :mod:`jet_mj.record.rerun_log` -- ``DIR/recording.rrd``;
 * :mod:`jet_mj.record.video` -- ``DIR/video.mp4`` (the only recorder that imports MuJoCo);
-* :mod:`jet_mj.record.figures` -- ``DIR/trajectory.npz`` and the paper's figures.
+* :mod:`jet_mj.record.trajectory` -- ``DIR/trajectory.npz``;
+* :mod:`jet_mj.record.figures` -- the run's and the paper's figures.
 
 This module holds what they share, all numpy only (no MuJoCo, Rerun or
 matplotlib): role colours, covariance ellipses and the belief heat map on a
