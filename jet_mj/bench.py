@@ -31,8 +31,8 @@ with other jobs, so every figure carries the load average seen while it ran.
    the robot then moves along our plan by ``dt`` per step with 3 mm / 9 mrad
    of pose noise, the horizon shrinking from the time left to 0.2 s.
 2. **Full JET cycle** (``cycle``, ``step``): :class:`~jet_mj.planning.jet.JetPlanner`
-   states recorded from short episodes (by wrapping ``JetPlanner.plan`` and
-   ``TeamBelief.update``) are replayed in order on a pristine planner; the
+   states recorded from short episodes (the episode is given a planner and a
+   belief that keep their inputs) are replayed in order on a pristine planner; the
    planning step (assignment + NBV + every robot's path) is ``cycle``, and
    ``step`` adds the team belief update (tracks + untracked GM predict,
    negative update and reduction) of the same instant. ``n`` robots in
@@ -76,6 +76,8 @@ from typing import Any
 
 import numpy as np
 
+from jet_mj.bench_figure import BENCH_FIGURE, plot_bench
+from jet_mj.bench_goals import GOALS, lookup
 from jet_mj.environment import environment_difference, numerical_environment
 from jet_mj.metrics import (  # numpy only: MuJoCo is not loaded yet
     PATH_HEALTH_METRICS,
@@ -83,12 +85,12 @@ from jet_mj.metrics import (  # numpy only: MuJoCo is not loaded yet
     metrics_digest,
     wall_breakdown,
 )
+from jet_mj.record.figures import save_figure
 
-__all__ = ["DrakePathOCP", "GOALS", "REQUIRED_KEYS", "drake_status", "format_table",
-           "run_bench"]
+__all__ = ["BENCH_FIGURE", "DrakePathOCP", "GOALS", "REQUIRED_KEYS", "drake_status",
+           "format_table", "lookup", "run_bench"]
 
 BENCH_FILE = "bench.json"
-BENCH_FIGURE = "bench"  # -> bench.png and bench.svg (jet_mj.record.figures.plot_bench)
 SCHEMA_VERSION = 1
 
 # Keys (dotted paths) every bench.json has; DRAKE and video ones may be null with a reason.
@@ -141,24 +143,6 @@ REFERENCE_OVERRIDES: tuple[str, ...] = ("estimation.track_walls=false",)
 # Processes for the path solves of the bench's pooled episode (the machine's 2 cores).
 # The goals are judged on the default, serial episode; the pooled one is reported beside.
 PATH_WORKERS = 2
-
-# name -> (description, dotted key, comparison, threshold)
-GOALS: dict[str, tuple[str, str, str, float]] = {
-    "path_ocp_vs_drake": ("path OCP median <= DRAKE+SNOPT median (ratio ours/DRAKE)",
-                          "path_ocp.ratio_median", "<=", 1.0),
-    "path_ocp_p95": ("path OCP p95 <= 10 ms", "path_ocp.p95_ms", "<=", 10.0),
-    "cycle_n5_p50": ("planning step n=5 p50 <= 15 ms", "cycle.n5.p50_ms", "<=", 15.0),
-    "cycle_n5_p95": ("planning step n=5 p95 <= 50 ms", "cycle.n5.p95_ms", "<=", 50.0),
-    "step_n5_p50": ("planning + belief update n=5 p50 <= 25 ms", "step.n5.p50_ms", "<=", 25.0),
-    "cycle_n20_scaling": ("planning step p50 n=20 <= 4.5 x n=5", "cycle.n20_over_n5", "<=",
-                          4.5),
-    "episode_rtf": ("episode >= 5x real time (no Rerun, no video)",
-                    "episode.realtime_factor", ">=", 5.0),
-    "episode_rtf_rerun": ("episode >= 3x real time with Rerun",
-                          "episode.rerun.realtime_factor", ">=", 3.0),
-    "montecarlo_scaling": ("Monte Carlo 2 workers >= 1.8x the throughput of 1",
-                           "montecarlo.speedup", ">=", 1.8),
-}
 
 # Pose noise per re-plan in the OCP sequences (as in path.py's benchmark notes).
 _NOISE_XY_M = 0.003
@@ -317,16 +301,6 @@ def _environment() -> dict[str, Any]:
         "note": ("wall times (time.perf_counter); the reference machine has 2 cores shared "
                  "with other jobs, see load_average_*"),
     }
-
-
-def lookup(d: Mapping[str, Any], dotted: str) -> Any:
-    """``d["a"]["b"]`` for ``"a.b"``; ``None`` where a part is missing."""
-    cur: Any = d
-    for part in dotted.split("."):
-        if not isinstance(cur, Mapping) or part not in cur:
-            return None
-        cur = cur[part]
-    return cur
 
 
 def _finite_or_none(v: Any) -> Any:
@@ -1072,41 +1046,52 @@ class _Recording:
                 setattr(self, name, [])
 
 
-@contextlib.contextmanager
-def _recording(rec: _Recording) -> Iterator[None]:
-    """Wrap ``JetPlanner.plan`` and ``TeamBelief.update`` to keep their inputs (restored on exit).
+class _RecordingPlanner:
+    """A JET planner that keeps every planning input, output and wall time in ``rec``.
 
     The planner is copied (shallow) at its first call, before it has any state: that copy,
     with its path optimisers reset, replays the episode as a fresh planner (sharing the
-    NBV solver, whose only state is its cache of built NLPs).
+    NBV solver, whose only state is its cache of built NLPs). Everything else is the
+    wrapped planner's.
     """
-    from jet_mj.belief.team_belief import TeamBelief
-    from jet_mj.planning.jet import JetPlanner
 
-    orig_plan, orig_update = JetPlanner.plan, TeamBelief.update
+    def __init__(self, planner: Any, rec: _Recording) -> None:
+        self._planner = planner
+        self._rec = rec
 
-    def plan(self: Any, info: Any) -> Any:
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._planner, name)
+
+    def plan(self, info: Any) -> Any:
+        rec = self._rec
         if rec.template is None:
-            rec.template = copy.copy(self)
+            rec.template = copy.copy(self._planner)
         tic = time.perf_counter()
-        out = orig_plan(self, info)
+        out = self._planner.plan(info)
         rec.live_plan_ms.append(1e3 * (time.perf_counter() - tic))
         rec.infos.append(info)
         rec.plans.append(out)
         return out
 
-    def update(self: Any, time_s: float, measurements: list, sensing: Any = None) -> Any:
-        rec.beliefs.append((copy.deepcopy(self), time_s, list(measurements), sensing))
+
+class _RecordingBelief:
+    """A team belief that keeps, before every update, a copy of itself and the update's
+    inputs in ``rec``, and the update's wall time. Everything else is the wrapped belief's."""
+
+    def __init__(self, belief: Any, rec: _Recording) -> None:
+        self._belief = belief
+        self._rec = rec
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._belief, name)
+
+    def update(self, time_s: float, measurements: list, sensing: Any = None) -> Any:
+        rec = self._rec
+        rec.beliefs.append((copy.deepcopy(self._belief), time_s, list(measurements), sensing))
         tic = time.perf_counter()
-        out = orig_update(self, time_s, measurements, sensing)
+        out = self._belief.update(time_s, measurements, sensing)
         rec.live_update_ms.append(1e3 * (time.perf_counter() - tic))
         return out
-
-    JetPlanner.plan, TeamBelief.update = plan, update  # type: ignore[method-assign]
-    try:
-        yield
-    finally:
-        JetPlanner.plan, TeamBelief.update = orig_plan, orig_update  # type: ignore[method-assign]
 
 
 def cycle_scenario(n: int, duration_s: float) -> Any:
@@ -1126,12 +1111,15 @@ def cycle_scenario(n: int, duration_s: float) -> Any:
 
 def record_episode(scenario: Any) -> _Recording:
     """Run ``scenario`` (JET planner) and keep every planning input and belief state."""
-    from jet_mj.episode import run_episode
+    from jet_mj.episode import default_belief, run_episode
+    from jet_mj.planning.jet import JetPlanner
 
     rec = _Recording(scenario=scenario)
     tic = time.perf_counter()
-    with _recording(rec):
-        result = run_episode(scenario)
+    result = run_episode(
+        scenario, planner=lambda s: _RecordingPlanner(JetPlanner(s), rec),
+        belief=lambda s, detector, poses: _RecordingBelief(default_belief(s, detector, poses),
+                                                           rec))
     rec.wall_s = time.perf_counter() - tic
     rec.metrics = result.metrics
     rec.scenario = result.scenario
@@ -1511,7 +1499,7 @@ def run_bench(out_dir: Path, *, quick: bool = False,
     """Run the benchmark; write ``out_dir / bench.json`` and its figure ``bench.png`` / ``.svg``.
 
     Both are written atomically, the figure after the JSON
-    (:func:`jet_mj.record.figures.plot_bench`).
+    (:func:`jet_mj.bench_figure.plot_bench`).
 
     Parameters
     ----------
@@ -1523,7 +1511,7 @@ def run_bench(out_dir: Path, *, quick: bool = False,
     -------
     The contents of ``bench.json``.
     """
-    from jet_mj.record import choose_gl_backend
+    from jet_mj.gl_backend import choose_gl_backend
 
     choose_gl_backend()  # before anything imports MuJoCo (the video part renders)
     from jet_mj.atomic_io import write_json_atomic
@@ -1547,8 +1535,6 @@ def run_bench(out_dir: Path, *, quick: bool = False,
     bench["goals"] = _goals(bench)
     bench = _finite_or_none(bench)
     write_json_atomic(out_dir / BENCH_FILE, bench)
-    from jet_mj.record.figures import plot_bench, save_figure
-
     save_figure(plot_bench(bench), out_dir / BENCH_FIGURE)
     return bench
 

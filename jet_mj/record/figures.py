@@ -1,10 +1,7 @@
-"""Figures (matplotlib Agg, PNG and SVG) and the run's trajectory file.
+"""Figures (matplotlib Agg, PNG and SVG) of a run and of the paper's studies.
 
-Two halves:
-
-* :class:`TrajectoryRecorder` writes ``DIR/trajectory.npz`` during ``jet-mj run``:
-  everything ``jet-mj plot DIR`` needs to redraw a run without re-simulating
-  (:func:`load_trajectory` reads it back, :func:`plot_run` draws it).
+* :func:`plot_run` redraws a run from its trajectory file
+  (:mod:`jet_mj.record.trajectory`), as ``jet-mj plot DIR`` does.
 * Figure functions on plain inputs (arrays, :class:`StepSnapshot` lists,
   dicts), for the paper's studies, which are built elsewhere:
 
@@ -17,15 +14,12 @@ Two halves:
   - :func:`plot_covariance_distribution` -- Fig. SigmaSS: PMF and CDF of
     covariance norms;
   - :func:`plot_monte_carlo` -- planners side by side, each metric with its
-    95 % interval (:func:`mean_ci95`);
-  - :func:`plot_bench` -- a ``bench.json`` at a glance: every speed goal
-    against its threshold, the planning step against the team size, the path
-    OCP against DRAKE + SNOPT, and the episode's real-time factors.
+    95 % interval (:func:`mean_ci95`).
 
 Every figure is a :class:`matplotlib.figure.Figure` built without pyplot
 (no global state, safe in worker processes); :func:`save_figure` writes it
-atomically. ``python -m jet_mj.record.figures docs-images`` regenerates the
-images under ``docs/images/``.
+atomically. The bench's figure is :mod:`jet_mj.bench_figure`'s; the images under
+``docs/images/`` are :mod:`jet_mj.docs_images`'s.
 """
 
 from __future__ import annotations
@@ -34,9 +28,8 @@ import io
 import math
 import os
 import sys
-import time
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, fields
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -48,331 +41,21 @@ from jet_mj.record import (
     belief_heatmap,
     covariance_norm,
     planned_paths,
-    primary_components,
     role_kind,
 )
 from jet_mj.record.snapshot import StepSnapshot
+from jet_mj.record.trajectory import Trajectory, load_trajectory
 from jet_mj.scenario import Scenario
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-TRAJECTORY_VERSION = 1
 # Paper colours: realised robot path blue, OI path red, planned paths green,
 # predicted OI positions yellow.
 PAPER_BLUE, PAPER_RED, PAPER_GREEN, PAPER_YELLOW = "#1f5fd1", "#d62728", "#2ca02c", "#ffd700"
 ROLE_MPL = {"exploring": "#2878e6", "tracking": "#28b45a", "fallback": "#e63c32",
             "other": "#969696"}
-
-
-class TrajectoryError(ValueError):
-    """A trajectory file is missing, unreadable or malformed (one-line message)."""
-
-
-# ---------------------------------------------------------------------------
-# The trajectory file
-# ---------------------------------------------------------------------------
-
-
-@dataclass(frozen=True, kw_only=True)
-class Trajectory:
-    """A run's saved history (``DIR/trajectory.npz``); K steps, n robots, m OIs.
-
-    Attributes
-    ----------
-    scenario_name, seed : which run.
-    dt_s, horizon_s : planning period and horizon ``T``, s.
-    arena_bounds : (xmin, xmax, ymin, ymax), m.
-    obstacles : (O, 4) boxes (cx, cy, hx, hy), m.
-    sensor_range_m, sensor_fov_rad : the camera's hard gates.
-    t_s : (K,) step times, s.
-    robot_pose_true, robot_pose_est : (K, n, 3) poses (x m, y m, theta rad).
-    robot_cov : (K, n, 3, 3) pose covariances.
-    target_state : (K, m, 4) true OI states (px, py, vx, vy).
-    plan_xy : (K, n, S, 2) each robot's reference sampled over ``[t, t + T]``, m.
-    roles : (K, n) role labels.
-    nbv_goals : (K, n, 2) NBV points, NaN when the planner has none, m.
-    assignment : (K, n) assigned track id, -1 for none.
-    tracking_error_m : (K, n) distance of each robot from its reference, m.
-    track_step, track_id : (N,) step index and id of each (step, track) row.
-    track_mean, track_cov : (N, 4), (N, 4, 4) the tracks' states.
-    det_step, det_robot, det_source : (D,) detections: step, robot, true OI (-1 clutter).
-    det_xy : (D, 2) detections in the world, m.
-    expected_untracked, components_primary, components_total : (K,) belief summaries.
-    heat_t_s : (H,) times of the saved heat maps, s.
-    heat : (H, ny, nx) untracked-OI density, m^-2, row 0 at ``ymin``.
-    heat_extent : (xmin, xmax, ymin, ymax) the heat maps cover, m.
-    stats_keys : (S,) numeric planner statistics; ``stats`` (K, S), NaN when missing.
-    """
-
-    scenario_name: str
-    seed: int
-    dt_s: float
-    horizon_s: float
-    arena_bounds: np.ndarray
-    obstacles: np.ndarray
-    sensor_range_m: float
-    sensor_fov_rad: float
-    t_s: np.ndarray
-    robot_pose_true: np.ndarray
-    robot_pose_est: np.ndarray
-    robot_cov: np.ndarray
-    target_state: np.ndarray
-    plan_xy: np.ndarray
-    roles: np.ndarray
-    nbv_goals: np.ndarray
-    assignment: np.ndarray
-    tracking_error_m: np.ndarray
-    track_step: np.ndarray
-    track_id: np.ndarray
-    track_mean: np.ndarray
-    track_cov: np.ndarray
-    det_step: np.ndarray
-    det_robot: np.ndarray
-    det_source: np.ndarray
-    det_xy: np.ndarray
-    expected_untracked: np.ndarray
-    components_primary: np.ndarray
-    components_total: np.ndarray
-    heat_t_s: np.ndarray
-    heat: np.ndarray
-    heat_extent: np.ndarray
-    stats_keys: np.ndarray
-    stats: np.ndarray
-
-    @property
-    def n_steps(self) -> int:
-        """K."""
-        return int(len(self.t_s))
-
-    @property
-    def n_robots(self) -> int:
-        """n."""
-        return int(self.robot_pose_true.shape[1])
-
-    @property
-    def n_targets(self) -> int:
-        """m."""
-        return int(self.target_state.shape[1])
-
-    def step_at(self, t_s: float) -> int:
-        """Index of the step nearest to ``t_s``."""
-        return int(np.argmin(np.abs(self.t_s - t_s)))
-
-
-def _numeric_stats(stats: Mapping[str, Any], prefix: str = "") -> dict[str, float]:
-    """The numeric entries of a planner's stats: lists as ``key[i]``, dicts as ``key/sub``."""
-    out: dict[str, float] = {}
-    for key, value in stats.items():
-        name = f"{prefix}{key}"
-        if isinstance(value, Mapping):
-            out.update(_numeric_stats(value, f"{name}/"))
-        elif isinstance(value, bool | int | float | np.number | np.bool_):
-            out[name] = float(value)
-        elif isinstance(value, list | tuple | np.ndarray) and len(value) and all(
-                isinstance(v, bool | int | float | np.number | np.bool_) for v in np.ravel(value)):
-            for i, v in enumerate(np.ravel(value)):
-                out[f"{name}[{i}]"] = float(v)
-    return out
-
-
-class TrajectoryRecorder:
-    """Collects every planning step and writes ``trajectory.npz`` on :meth:`close`.
-
-    Parameters
-    ----------
-    path : final location of the file.
-    scenario : the resolved scenario.
-    heatmap_every : planning steps between saved belief heat maps.
-    heatmap_cell_m : heat-map cell size, m (the same grid as the Rerun
-        recorder's shares its evaluation).
-    plan_samples : points per saved planned path over ``[t, t + T]``.
-    """
-
-    def __init__(self, path: str | os.PathLike[str], scenario: Scenario, *,
-                 heatmap_every: int = 5, heatmap_cell_m: float = 0.25,
-                 plan_samples: int = 21) -> None:
-        if heatmap_every < 1 or plan_samples < 2 or not heatmap_cell_m > 0:
-            raise ValueError("TrajectoryRecorder: heatmap_every >= 1, plan_samples >= 2 and "
-                             "heatmap_cell_m > 0 are required")
-        from jet_mj.sensing.detector import DetectionModel
-
-        self._path = Path(path)
-        self._scenario = scenario
-        self._every = heatmap_every
-        self._samples = plan_samples
-        self._grid = HeatmapGrid.over(scenario.arena.bounds, heatmap_cell_m)
-        self._obstacles = tuple((*ob.center_m, *ob.half_size_m) for ob in scenario.obstacles)
-        self._det = DetectionModel.from_config(scenario.sensor)
-        self._rows: dict[str, list[Any]] = {}
-        self._tracks: list[tuple[int, int, np.ndarray, np.ndarray]] = []
-        self._dets: list[tuple[int, int, int, np.ndarray]] = []
-        self._heat: list[np.ndarray] = []
-        self._heat_t: list[float] = []
-        self._stats: list[dict[str, float]] = []
-        self._k = 0
-        self.log_time_s = 0.0  # this recorder's own wall time, s
-
-    def _add(self, name: str, value: Any) -> None:
-        self._rows.setdefault(name, []).append(value)
-
-    def log_step(self, snapshot: StepSnapshot) -> None:
-        """Keep this step's arrays (references are sampled now, not stored)."""
-        t0 = time.perf_counter()
-        s, k, n = snapshot, self._k, len(snapshot.roles)
-        self._add("t_s", float(s.t_s))
-        self._add("robot_pose_true", np.asarray(s.robot_poses_true, dtype=float))
-        self._add("robot_pose_est", np.asarray(s.robot_poses_est, dtype=float))
-        self._add("robot_cov", np.asarray(s.robot_covs, dtype=float))
-        self._add("target_state", np.asarray(s.target_states_true, dtype=float))
-        self._add("plan_xy", planned_paths(s.references, s.t_s, self._scenario.planner.horizon_s,
-                                           self._samples).astype(np.float32))
-        self._add("roles", tuple(s.roles))
-        nbv = np.full((n, 2), np.nan)
-        if s.nbv_goals is not None:
-            g = np.asarray(s.nbv_goals, dtype=float).reshape(-1, 2)
-            nbv[:len(g)] = g[:n]
-        self._add("nbv_goals", nbv)
-        assign = np.full(n, -1, dtype=np.int64)
-        for r, tid in s.assignment.items():
-            if 0 <= r < n:
-                assign[r] = tid
-        self._add("assignment", assign)
-        self._add("tracking_error_m", np.asarray(s.tracking_error_m, dtype=float))
-        self._add("expected_untracked", float(s.expected_untracked))
-        w_prim, _, _ = primary_components(s.untracked, self._scenario.arena.bounds)
-        self._add("components_primary", len(w_prim))
-        self._add("components_total", s.untracked.n_components)
-        for tr in s.tracks:
-            self._tracks.append((k, tr.id, np.asarray(tr.mean, float), np.asarray(tr.cov, float)))
-        for d in s.detections:
-            self._dets.append((k, d.robot, d.source, np.asarray(d.xy_m, float)))
-        self._stats.append(_numeric_stats(s.stats))
-        if k % self._every == 0:
-            self._heat.append(np.array(belief_heatmap(s.untracked, s.untracked_scale, self._grid,
-                                                      self._obstacles)))
-            self._heat_t.append(float(s.t_s))
-        self._k += 1
-        self.log_time_s += time.perf_counter() - t0
-
-    def on_tick(self, world: Any, t_s: float) -> None:
-        """Nothing at the control rate."""
-
-    def arrays(self) -> dict[str, np.ndarray]:
-        """The file's arrays (what :meth:`close` writes)."""
-        s, r = self._scenario, self._rows
-        n, m = s.robots.count, s.targets.count
-        k = self._k
-
-        def stack(name: str, shape: tuple[int, ...], dtype: Any = float) -> np.ndarray:
-            return np.array(r[name], dtype=dtype) if k else np.zeros((0, *shape), dtype=dtype)
-
-        keys = sorted({key for st in self._stats for key in st})
-        stats = np.full((k, len(keys)), np.nan)
-        for i, st in enumerate(self._stats):
-            for j, key in enumerate(keys):
-                stats[i, j] = st.get(key, np.nan)
-        grid = self._grid
-        out = {
-            "version": np.array(TRAJECTORY_VERSION),
-            "scenario_name": np.array(s.name), "seed": np.array(s.seed),
-            "dt_s": np.array(s.planner.dt_s), "horizon_s": np.array(s.planner.horizon_s),
-            "arena_bounds": np.array(s.arena.bounds, dtype=float),
-            "obstacles": np.array(self._obstacles, dtype=float).reshape(-1, 4),
-            "sensor_range_m": np.array(self._det.range_m),
-            "sensor_fov_rad": np.array(self._det.fov_rad),
-            "t_s": stack("t_s", ()),
-            "robot_pose_true": stack("robot_pose_true", (n, 3)),
-            "robot_pose_est": stack("robot_pose_est", (n, 3)),
-            "robot_cov": stack("robot_cov", (n, 3, 3)),
-            "target_state": stack("target_state", (m, 4)),
-            "plan_xy": stack("plan_xy", (n, self._samples, 2), np.float32),
-            "roles": np.array(r["roles"], dtype=str) if k else np.zeros((0, n), dtype="<U1"),
-            "nbv_goals": stack("nbv_goals", (n, 2)),
-            "assignment": stack("assignment", (n,), np.int64),
-            "tracking_error_m": stack("tracking_error_m", (n,)),
-            "track_step": np.array([t[0] for t in self._tracks], dtype=np.int64),
-            "track_id": np.array([t[1] for t in self._tracks], dtype=np.int64),
-            "track_mean": np.array([t[2] for t in self._tracks], dtype=float).reshape(-1, 4),
-            "track_cov": np.array([t[3] for t in self._tracks], dtype=float).reshape(-1, 4, 4),
-            "det_step": np.array([d[0] for d in self._dets], dtype=np.int64),
-            "det_robot": np.array([d[1] for d in self._dets], dtype=np.int64),
-            "det_source": np.array([d[2] for d in self._dets], dtype=np.int64),
-            "det_xy": np.array([d[3] for d in self._dets], dtype=float).reshape(-1, 2),
-            "expected_untracked": stack("expected_untracked", ()),
-            "components_primary": stack("components_primary", (), np.int64),
-            "components_total": stack("components_total", (), np.int64),
-            "heat_t_s": np.array(self._heat_t, dtype=float),
-            "heat": (np.array(self._heat, dtype=np.float32) if self._heat
-                     else np.zeros((0, *grid.shape), dtype=np.float32)),
-            "heat_extent": np.array(grid.extent, dtype=float),
-            "stats_keys": np.array(keys, dtype=str),
-            "stats": stats,
-        }
-        return out
-
-    def close(self) -> Path:
-        """Write the file atomically."""
-        buf = io.BytesIO()
-        np.savez_compressed(buf, **self.arrays())
-        return write_bytes_atomic(self._path, buf.getvalue())
-
-    def abort(self) -> None:
-        """Nothing was written yet; drop what was collected."""
-        self._rows.clear()
-
-
-def load_trajectory(path: str | os.PathLike[str]) -> Trajectory:
-    """Read ``trajectory.npz`` (or a run folder holding one).
-
-    Raises
-    ------
-    TrajectoryError
-        With a one-line message naming the path, if the file is missing, is not
-        an ``.npz`` archive, has another version or lacks or misshapes a field.
-    """
-    p = Path(path)
-    if p.is_dir():
-        p = p / "trajectory.npz"
-    if not p.is_file():
-        raise TrajectoryError(f"{p}: no such file (run `jet-mj run ... --out DIR` first)")
-    import zipfile
-
-    if not zipfile.is_zipfile(p):
-        raise TrajectoryError(f"{p}: not a trajectory file (not an .npz archive)")
-    try:
-        with np.load(p, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
-    except Exception as exc:  # zipfile, pickle refusal, truncation: all "corrupt"
-        raise TrajectoryError(f"{p}: not a readable trajectory file ({type(exc).__name__}: "
-                              f"{exc})".splitlines()[0]) from None
-    version = int(data.get("version", -1))
-    if version != TRAJECTORY_VERSION:
-        raise TrajectoryError(f"{p}: trajectory version {version}, expected {TRAJECTORY_VERSION}")
-    kwargs: dict[str, Any] = {}
-    for f in fields(Trajectory):
-        if f.name not in data:
-            raise TrajectoryError(f"{p}: field {f.name!r} missing")
-        v = data[f.name]
-        if f.type in ("str",):
-            v = str(v)
-        elif f.type in ("int",):
-            v = int(v)
-        elif f.type in ("float",):
-            v = float(v)
-        kwargs[f.name] = v
-    traj = Trajectory(**kwargs)
-    k, n = traj.n_steps, traj.robot_pose_true.shape[1] if traj.robot_pose_true.ndim == 3 else -1
-    checks = {"robot_pose_est": (k, n, 3), "robot_cov": (k, n, 3, 3), "roles": (k, n),
-              "assignment": (k, n), "nbv_goals": (k, n, 2), "tracking_error_m": (k, n)}
-    for name, shape in checks.items():
-        if getattr(traj, name).shape != shape:
-            raise TrajectoryError(f"{p}: field {name!r} has shape {getattr(traj, name).shape}, "
-                                  f"expected {shape}")
-    if traj.heat.ndim != 3 or len(traj.heat) != len(traj.heat_t_s):
-        raise TrajectoryError(f"{p}: heat maps and their times disagree")
-    return traj
 
 
 # ---------------------------------------------------------------------------
@@ -552,7 +235,8 @@ def plot_run_timeseries(traj: Trajectory) -> Figure:
 def plot_run(run_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str] | None = None,
              formats: Sequence[str] = ("png", "svg")) -> list[Path]:
     """Redraw a run's figures from ``run_dir/trajectory.npz`` into ``out_dir`` (default
-    ``run_dir/figures``): ``trajectory.*`` and ``timeseries.*``. Raises :class:`TrajectoryError`."""
+    ``run_dir/figures``): ``trajectory.*`` and ``timeseries.*``. Raises
+    :class:`~jet_mj.record.trajectory.TrajectoryError`."""
     traj = load_trajectory(run_dir)
     out = Path(out_dir) if out_dir is not None else Path(run_dir) / "figures"
     paths = save_figure(plot_run_trajectory(traj), out / "trajectory", formats)
@@ -883,229 +567,17 @@ def plot_monte_carlo(summary: Mapping[str, Mapping[str, MetricSummary | Sequence
     return fig
 
 
-def plot_bench(bench: Mapping[str, Any]) -> Figure:
-    """A ``bench.json`` (:func:`jet_mj.bench.run_bench`) at a glance, four panels.
-
-    - *Goals*: each goal's margin, ``value / threshold`` for an upper bound and
-      ``threshold / value`` for a lower bound, so that 1 is the threshold and
-      anything left of it passes (log scale; green pass, red fail, grey not
-      measured), labelled with the value and the threshold.
-    - *Planning step against the team size*: p50 and p95 of the planning step
-      (assignment + NBV + every path) and of the step with the belief update,
-      for each ``n``, with the n = 5 goals and the n = 20 scaling bound
-      (4.5 x the n = 5 p50) as markers.
-    - *Path OCP*: median and p95 per solve, ours and DRAKE + SNOPT, warm and
-      cold (DRAKE bars missing when it was not installed).
-    - *Episode*: real-time factors of the 60 s episode without recorders, with
-      the path functions interpreted, with Rerun and with video, and the 5x and
-      3x goals.
-
-    Missing figures (``None``) are left out, never drawn as zero.
-    """
-    from jet_mj.bench import GOALS, lookup
-
-    def get(dotted: str) -> float | None:
-        v = lookup(bench, dotted)
-        return v if isinstance(v, int | float) and math.isfinite(v) else None
-
-    fig = new_figure(11.0, 7.5)
-    (ax_goal, ax_n), (ax_ocp, ax_ep) = fig.subplots(2, 2)
-
-    # Goals.
-    goals = bench.get("goals") or {}
-    for row, (name, (_desc, key, op, thr)) in enumerate(GOALS.items()):
-        value = get(key)
-        if value is None or value <= 0:
-            ax_goal.text(1.0, row, "  not measured", va="center", fontsize=7, color="0.4")
-            continue
-        margin = value / thr if op == "<=" else thr / value
-        passed = (goals.get(name) or {}).get("pass")
-        passed = margin <= 1.0 if passed is None else passed
-        ax_goal.barh(row, margin, color="#2ca02c" if passed else "#d62728", height=0.6)
-        ax_goal.text(margin, row, f"  {value:.3g} vs {thr:g}", va="center", fontsize=7)
-    ax_goal.set_yticks(range(len(GOALS)), [g[0] for g in GOALS.values()], fontsize=7)
-    ax_goal.invert_yaxis()
-    ax_goal.set_xscale("log")
-    ax_goal.axvline(1.0, color="0.2", lw=1)
-    lo, hi = ax_goal.get_xlim()
-    ax_goal.set_xlim(min(lo, 0.05), max(hi, 10.0))
-    ax_goal.set_xlabel("measured / goal (left of 1 passes)")
-    ax_goal.set_title("speed goals", fontsize=10)
-
-    # Planning step against n.
-    ns = sorted(int(k[1:]) for k in (bench.get("cycle") or {}) if k[1:].isdigit())
-    for section, colour, what in (("cycle", "C0", "planning step"),
-                                  ("step", "C1", "step with belief update")):
-        for stat, style in (("p50_ms", "o-"), ("p95_ms", "s--")):
-            pts = [(n, get(f"{section}.n{n}.{stat}")) for n in ns]
-            pts = [(n, v) for n, v in pts if v is not None]
-            if pts:
-                ax_n.plot(*zip(*pts, strict=True), style, color=colour, ms=4,
-                          label=f"{what} {stat[:3]}")
-    for key, mark, text in (("cycle_n5_p50", "v", "goal p50"), ("cycle_n5_p95", "^", "goal p95"),
-                            ("step_n5_p50", "D", "goal p50 with belief")):
-        ax_n.plot([5], [GOALS[key][3]], mark, color="k", mfc="none", ms=7, label=text)
-    p5 = get("cycle.n5.p50_ms")
-    if p5 is not None and 20 in ns:
-        ax_n.plot([20], [GOALS["cycle_n20_scaling"][3] * p5], "x", color="k", ms=7,
-                  label="n = 20 bound (4.5 x n = 5 p50)")
-    ax_n.set_xscale("log")
-    ax_n.set_yscale("log")
-    if ns:
-        ax_n.set_xticks(ns, [str(n) for n in ns])
-    ax_n.set_xlabel("robots n (m = min(3, n) tracked OIs)")
-    ax_n.set_ylabel("ms")
-    ax_n.legend(fontsize=6, loc="upper left")
-    ax_n.grid(alpha=0.3, which="both")
-    ax_n.set_title("planning step against the team size", fontsize=10)
-
-    # Path OCP.
-    groups = [("warm", "path_ocp.warm"), ("cold", "path_ocp.cold")]
-    width = 0.38
-    for g, (_, key) in enumerate(groups):
-        for s, (side, colour) in enumerate((("ours", "C0"), ("drake", "C3"))):
-            med, p95 = get(f"{key}.{side}_median_ms"), get(f"{key}.{side}_p95_ms")
-            if med is None:
-                continue
-            x = g + (s - 0.5) * width
-            ax_ocp.bar(x, med, width=width * 0.9, color=colour,
-                       label=("ours (CasADi + IPOPT)" if side == "ours" else "DRAKE + SNOPT")
-                       if g == 0 else None)
-            if p95 is not None:
-                ax_ocp.plot([x], [p95], "_", color="k", ms=14, mew=1.5,
-                            label="p95" if g == 0 and s == 0 else None)
-            ax_ocp.text(x, med, f"{med:.3g}", ha="center", va="bottom", fontsize=7)
-    ax_ocp.axhline(GOALS["path_ocp_p95"][3], color="0.3", ls=":", lw=1,
-                   label="p95 goal (warm)")
-    ax_ocp.set_xticks(range(len(groups)), [f"{g[0]} solves" for g in groups])
-    ax_ocp.set_yscale("log")
-    lo, hi = ax_ocp.get_ylim()  # the goal line is not part of autoscaling
-    ax_ocp.set_ylim(min(lo, 0.5 * GOALS["path_ocp_p95"][3]), hi)
-    ax_ocp.set_ylabel("ms per solve (median bar)")
-    ax_ocp.legend(fontsize=7)
-    ax_ocp.set_title("path OCP, the same problems", fontsize=10)
-
-    # Episode.
-    bars = [("no recorders", "episode.realtime_factor"),
-            ("paths interpreted", "episode.interpreted.realtime_factor"),
-            ("path workers", "episode.path_workers.realtime_factor"),
-            ("Rerun", "episode.rerun.realtime_factor"),
-            ("video", "episode.video.realtime_factor")]
-    for i, (_, key) in enumerate(bars):
-        v = get(key)
-        if v is not None:
-            ax_ep.bar(i, v, color="0.55", width=0.6)  # neutral: the goal lines judge
-            ax_ep.text(i, v, f"{v:.2f}x", ha="center", va="bottom", fontsize=7)
-    ax_ep.axhline(GOALS["episode_rtf"][3], color="0.3", ls="--", lw=1, label="goal, no recorders")
-    ax_ep.axhline(GOALS["episode_rtf_rerun"][3], color="0.3", ls=":", lw=1,
-                  label="goal with Rerun")
-    ax_ep.axhline(1.0, color="0.6", lw=0.8)
-    ax_ep.set_xticks(range(len(bars)), [b[0] for b in bars], fontsize=7, rotation=12)
-    ax_ep.set_ylabel("simulated s per wall s")
-    ax_ep.legend(fontsize=7)
-    sim = get("episode.sim_s")
-    ax_ep.set_title(f"episode real-time factor ({sim:g} s paper-multi)" if sim else
-                    "episode real-time factor", fontsize=10)
-
-    when = " ".join(str(bench[k]) for k in ("date", "cpu") if bench.get(k))
-    quick = " (quick run: not a benchmark)" if bench.get("quick") else ""
-    fig.suptitle(f"jet-mj bench {when}{quick}".strip(), fontsize=11)
-    return fig
-
-
-# ---------------------------------------------------------------------------
-# docs/images
-# ---------------------------------------------------------------------------
-
-
-def make_docs_images(out_dir: str | os.PathLike[str] = "docs/images", *,
-                     scenario: str = "paper-multi", seed: int = 0, duration_s: float = 8.0,
-                     still_at_s: float = 8.0,
-                     log: Callable[[str], None] = lambda m: print(m, file=sys.stderr)
-                     ) -> list[Path]:
-    """Run a short episode and write ``video_frame.png``, ``run_trajectory.png``,
-    ``run_timeseries.png`` and ``multi_robot.png`` into ``out_dir``.
-
-    Needs an OpenGL backend for the video frame (see
-    :func:`jet_mj.record.choose_gl_backend`, called here before MuJoCo loads).
-    """
-    from jet_mj.record import choose_gl_backend
-
-    choose_gl_backend()
-    import tempfile
-
-    from jet_mj.episode import run_episode, spawn_rngs
-    from jet_mj.record.video import VideoParams, VideoRecorder
-    from jet_mj.scenario import load_scenario, resolve
-
-    out = Path(out_dir)
-    sc = load_scenario(scenario, [f"seed={seed}", f"duration_s={duration_s}"])
-    sc = resolve(sc, spawn_rngs(sc.seed)["scenario"])
-    still: dict[str, np.ndarray] = {}
-
-    def grab(t: float, frame: np.ndarray) -> None:
-        if t <= still_at_s + 1e-9:
-            still["frame"] = frame.copy()
-
-    with tempfile.TemporaryDirectory() as tmp:
-        traj_rec = TrajectoryRecorder(Path(tmp) / "trajectory.npz", sc)
-        video = VideoRecorder(Path(tmp) / "video.mp4", sc, VideoParams(progress=False),
-                              on_frame=grab)
-        log(f"docs-images: running {scenario} seed {seed} for {duration_s} s ...")
-        try:
-            run_episode(sc, recorders=[traj_rec, video])
-        except BaseException:
-            video.abort()
-            raise
-        video.close()
-        traj_rec.close()
-        traj = load_trajectory(tmp)
-    import imageio.v3 as iio
-
-    out.mkdir(parents=True, exist_ok=True)
-    buf = io.BytesIO()
-    iio.imwrite(buf, still["frame"], extension=".png")
-    paths = [write_bytes_atomic(out / "video_frame.png", buf.getvalue())]
-    paths += save_figure(plot_run_trajectory(traj), out / "run_trajectory", ("png",))
-    paths += save_figure(plot_run_timeseries(traj), out / "run_timeseries", ("png",))
-    snaps = [multi_robot_snapshot(traj, t) for t in (0.0, 2.0, min(8.0, duration_s))]
-    paths += save_figure(plot_multi_robot(snaps, obstacles=traj.obstacles),
-                         out / "multi_robot", ("png",))
-    for p in paths:
-        log(f"docs-images: wrote {p}")
-    return paths
-
-
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m jet_mj.record.figures docs-images [--out DIR]``, ``plot RUN_DIR`` or
-    ``bench BENCH_JSON [--out STEM]`` (redraw a bench figure, e.g. for ``docs/images``)."""
+    """``python -m jet_mj.record.figures plot RUN_DIR``: redraw a run's figures."""
     import argparse
 
     parser = argparse.ArgumentParser(prog="python -m jet_mj.record.figures")
     sub = parser.add_subparsers(dest="command", required=True)
-    docs = sub.add_parser("docs-images", help="regenerate docs/images/*.png")
-    docs.add_argument("--out", default="docs/images")
-    docs.add_argument("--duration", type=float, default=8.0)
     plot = sub.add_parser("plot", help="redraw a run's figures (same as `jet-mj plot`)")
     plot.add_argument("run_dir")
-    bench = sub.add_parser("bench", help="redraw a bench.json's figure")
-    bench.add_argument("bench_json")
-    bench.add_argument("--out", default=None, help="file stem (default: beside the JSON)")
     args = parser.parse_args(argv)
-    if args.command == "docs-images":
-        make_docs_images(args.out, duration_s=args.duration, still_at_s=args.duration)
-    elif args.command == "bench":
-        import json
-
-        src = Path(args.bench_json)
-        from jet_mj.bench import BENCH_FIGURE
-
-        stem = args.out if args.out is not None else src.with_name(BENCH_FIGURE)
-        for p in save_figure(plot_bench(json.loads(src.read_text())), stem):
-            print(p)
-    else:
-        for p in plot_run(args.run_dir):
-            print(p)
+    for p in plot_run(args.run_dir):
+        print(p)
     return 0
 
 

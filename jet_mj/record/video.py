@@ -3,7 +3,8 @@
 Frames are rendered at ``fps`` frames per second of *simulated* time, at the
 first control tick at or after each frame time, through MuJoCo's
 :class:`mujoco.Renderer` (EGL, OSMesa or GLFW: whatever ``MUJOCO_GL`` chose
-before MuJoCo was imported, see :func:`jet_mj.record.choose_gl_backend`).
+before MuJoCo was imported, see :func:`jet_mj.gl_backend.choose_gl_backend`,
+called here before MuJoCo is imported).
 
 Each frame is the 3-D scene plus, drawn into it as user geoms, the planned
 paths, the NBV goals, the fields of view, the tracks' 3-sigma ellipses, the
@@ -50,11 +51,15 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-import mujoco
-import numpy as np
+from jet_mj.gl_backend import choose_gl_backend
 
-from jet_mj.atomic_io import write_json_atomic
-from jet_mj.record import (
+choose_gl_backend()  # a renderer: before MuJoCo is imported (it reads MUJOCO_GL once)
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+from jet_mj.atomic_io import write_json_atomic  # noqa: E402
+from jet_mj.record import (  # noqa: E402
     DETECTION_COLOUR,
     HEAT_LUT,
     ROLE_COLOURS,
@@ -69,10 +74,13 @@ from jet_mj.record import (
     role_colour,
     role_kind,
 )
-from jet_mj.record.overhead_camera import OrthoProjection, fit_overhead_camera
-from jet_mj.record.snapshot import StepSnapshot
-from jet_mj.scenario import Scenario
-from jet_mj.sensing.detector import DetectionModel
+from jet_mj.record.overhead_camera import (  # noqa: E402
+    OrthoProjection,
+    fit_overhead_camera,
+)
+from jet_mj.record.snapshot import StepSnapshot  # noqa: E402
+from jet_mj.scenario import Scenario  # noqa: E402
+from jet_mj.sensing.detector import DetectionModel  # noqa: E402
 
 
 class VideoError(RuntimeError):
@@ -480,7 +488,7 @@ class VideoRecorder:
 
     # -- set-up -----------------------------------------------------------
 
-    def _open(self, world: Any) -> None:
+    def _open(self, world: Any, *, encode: bool = True) -> None:
         p = self.params
         model = world.model
         # Visual-only settings of the shared model (no effect on the physics):
@@ -512,6 +520,8 @@ class VideoRecorder:
             self._open_gl(model)
         if self._announce:
             print(f"video: {describe_gl(self.info)}", file=sys.stderr)
+        if not encode:  # frames on demand (render_frame), no file
+            return
         self._encoder = _Encoder(self._tmp, p.width, p.height, p.fps, p.crf, p.preset)
         if p.progress:
             from tqdm import tqdm
@@ -655,10 +665,32 @@ class VideoRecorder:
         self._compose_s += time.perf_counter() - t0
         if self._on_frame is not None:
             self._on_frame(job.t_frame, frame)
-        self._encoder.write(frame)
+        if self._encoder is not None:
+            self._encoder.write(frame)
         self.frames += 1
         if self._bar is not None:
             self._bar.update(1)
+
+    def render_frame(self, world: Any) -> np.ndarray:
+        """The frame of ``world`` as it is now, without encoding it.
+
+        For on-demand frames (the ``rgb_array`` render mode of :mod:`jet_mj.envs`):
+        the recorder must have ``params.render_thread = False`` and must not be
+        given ``on_tick`` calls (it writes no video); :meth:`log_step` still
+        supplies the plans and the belief drawn. :meth:`abort` releases it.
+
+        Returns
+        -------
+        (height, width, 3) uint8, a new array.
+        """
+        if self.params.render_thread:
+            raise VideoError("render_frame needs VideoParams(render_thread=False)")
+        if self._encoder is not None:
+            raise VideoError("render_frame: this recorder is writing a video")
+        if self._model is None:
+            self._open(world, encode=False)
+        self._schedule_frame(world, float(world.time_s))
+        return self._frame.copy()
 
     @property
     def render_s(self) -> float:
