@@ -1456,7 +1456,8 @@ def _goals(bench: dict[str, Any]) -> dict[str, Any]:
 
 
 def run_bench(out_dir: Path, *, quick: bool = False,
-              progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+              progress: Callable[[str], None] | None = None,
+              command: str | None = None) -> dict[str, Any]:
     """Run the benchmark; write ``out_dir / bench.json`` and its figure ``bench.png`` / ``.svg``.
 
     Both are written atomically, the figure after the JSON
@@ -1467,6 +1468,8 @@ def run_bench(out_dir: Path, *, quick: bool = False,
     out_dir : output folder (created if missing).
     quick : a reduced run (few repetitions, 1 s episodes) for the tests, under a minute.
     progress : called with a one-line message as each part starts.
+    command : the command line, for the ``provenance`` section
+        (:mod:`jet_mj.experiments.provenance`).
 
     Returns
     -------
@@ -1476,7 +1479,9 @@ def run_bench(out_dir: Path, *, quick: bool = False,
 
     choose_gl_backend()  # before anything imports MuJoCo (the video part renders)
     from jet_mj.atomic_io import write_json_atomic
+    from jet_mj.experiments.provenance import provenance
 
+    origin = provenance(command)
     say = progress or (lambda _msg: None)
     cfg = QUICK if quick else FULL
     out_dir = Path(out_dir)
@@ -1494,6 +1499,7 @@ def run_bench(out_dir: Path, *, quick: bool = False,
     bench["bench_wall_s"] = time.perf_counter() - tic
     bench["command"] = "jet-mj bench --out DIR" + (" (quick)" if quick else "")
     bench["goals"] = _goals(bench)
+    bench["provenance"] = origin
     bench = _finite_or_none(bench)
     write_json_atomic(out_dir / BENCH_FILE, bench)
     from jet_mj.record.figures import plot_bench, save_figure

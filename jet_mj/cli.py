@@ -353,7 +353,8 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
         summary = run_montecarlo(args.scenario, runs=args.runs, planners=planners, out_dir=out,
                                  root_seed=args.seed, workers=args.workers,
                                  backend=args.backend, ray_address=args.ray_address,
-                                 overrides=overrides, progress=bar.update)
+                                 overrides=overrides, progress=bar.update,
+                                 command=getattr(args, "command_line", None))
     finally:
         bar.close()
     for planner, row in summary["planners"].items():
@@ -379,7 +380,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
                                  out_dir=out, root_seed=args.seed, workers=args.workers,
                                  backend=args.backend, ray_address=args.ray_address,
                                  planner=args.planner, overrides=overrides,
-                                 progress=bar.update)
+                                 progress=bar.update, command=getattr(args, "command_line", None))
     finally:
         bar.close()
     print(format_table(report))
@@ -395,7 +396,8 @@ def _cmd_study(args: argparse.Namespace) -> int:
     # Units are episodes, or batches of the covariance study's Monte Carlo runs.
     bar = _RunBar(f"study {args.name}", args.quiet, unit="job")
     try:
-        run_study(args.name, out, quick=args.quick, progress=bar.update)
+        run_study(args.name, out, quick=args.quick, progress=bar.update,
+                  command=getattr(args, "command_line", None))
     finally:
         bar.close()
     print(f"{out}/study.json")
@@ -413,7 +415,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             m, sec = divmod(int(time.perf_counter() - tic), 60)
             print(f"jet-mj bench [{m:02d}:{sec:02d}] {msg}", file=sys.stderr, flush=True)
 
-    print(format_table(run_bench(out, quick=args.quick, progress=say)))
+    print(format_table(run_bench(out, quick=args.quick, progress=say,
+                                 command=getattr(args, "command_line", None))))
     print(f"{out}/bench.json")
     print(f"{out}/bench.png")
     return EXIT_OK
@@ -442,6 +445,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     try:
         args = build_parser().parse_args(argv)
+        from jet_mj.experiments.provenance import command_line
+
+        args.command_line = command_line(argv)
         return COMMANDS[args.command](args)
     except (BadInput, ScenarioError) as exc:
         print(f"jet-mj: error: {exc}", file=sys.stderr)

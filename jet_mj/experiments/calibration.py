@@ -180,7 +180,8 @@ def run_calibration(scenario: str, *, levels: Sequence[float], runs: int, out_di
                     root_seed: int = 0, workers: int = 1, backend: str = "process",
                     ray_address: str | None = None, planner: str | None = None,
                     overrides: Sequence[str] = (),
-                    progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+                    progress: Callable[[int, int], None] | None = None,
+                    command: str | None = None) -> dict[str, Any]:
     """Run (or resume) one Monte Carlo sweep per level; write the JSON and the plot.
 
     Parameters
@@ -193,11 +194,15 @@ def run_calibration(scenario: str, *, levels: Sequence[float], runs: int, out_di
     planner : planner name (default: the scenario's).
     overrides : scenario overrides for every run (``planner.alpha`` is set per level).
     progress : called with (finished, total) over all levels.
+    command : the command line, for the report's ``provenance`` section.
 
     Returns
     -------
     The calibration report (also ``out_dir / calibration.json``).
     """
+    from jet_mj.experiments.provenance import provenance
+
+    origin = provenance(command)
     levels = check_levels(levels)
     if runs < 1:
         raise ScenarioError(f"--runs {runs}: must be at least 1")
@@ -234,18 +239,16 @@ def run_calibration(scenario: str, *, levels: Sequence[float], runs: int, out_di
         run_montecarlo(str(snapshot), runs=runs, planners=[name], out_dir=level_out,
                        root_seed=root_seed, workers=workers, backend=backend,
                        ray_address=ray_address, overrides=[f"planner.alpha={alpha_for(level)}"],
-                       progress=level_progress)
+                       progress=level_progress, command=command)
         state = read_runs(level_out / RUNS_FILE)
         rows = [state.done[(name, k)] for k in range(runs) if (name, k) in state.done]
         report_rows.append(_level_row(level, name, rows))
-    from jet_mj.experiments.regression import code_version
-
     report = {"scenario": scenario, "scenario_file": str(snapshot), "planner": name,
               "runs_per_level": runs, "root_seed": root_seed, "overrides": list(overrides),
-              "code": code_version(),
+              "code": origin["commit"],
               "empirical_definition": "sum of horizon detections / sum of horizon_checks, "
                                       "pooled over the runs of a level",
-              "levels": report_rows}
+              "levels": report_rows, "provenance": origin}
     write_json_atomic(out_dir / CALIBRATION_FILE, report)
     from jet_mj.record.figures import save_figure
 

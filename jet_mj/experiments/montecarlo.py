@@ -44,9 +44,10 @@ SUMMARY_TIMING_FIELDS = ("planner_ms_p50_median", "realtime_factor_median")
 
 
 def summary_without_timings(summary: dict[str, Any]) -> dict[str, Any]:
-    """``summary`` without its timing fields and its ``resume`` section: what a sweep must
-    reproduce exactly, whether it ran in one go or was killed and resumed."""
-    out = {k: v for k, v in summary.items() if k != "resume"}
+    """``summary`` without its timing fields and its ``resume`` and ``provenance``
+    sections: what a sweep must reproduce exactly, whether it ran in one go or was
+    killed and resumed."""
+    out = {k: v for k, v in summary.items() if k not in ("resume", "provenance")}
     out["planners"] = {p: {k: v for k, v in row.items() if k not in SUMMARY_TIMING_FIELDS}
                        for p, row in summary["planners"].items()}
     return out
@@ -417,7 +418,8 @@ def _ray_map(specs: list[RunSpec], workers: int,
 def run_montecarlo(scenario: str, *, runs: int, planners: Sequence[str], out_dir: Path,
                    root_seed: int = 0, workers: int = 1, backend: str = "process",
                    ray_address: str | None = None, overrides: Sequence[str] = (),
-                   progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+                   progress: Callable[[int, int], None] | None = None,
+                   command: str | None = None) -> dict[str, Any]:
     """Run (or resume) a sweep and write ``runs.jsonl``, ``summary.json`` and, from the
     summary, ``comparison.md`` and ``comparison.png`` (:mod:`jet_mj.experiments.comparison`).
 
@@ -434,11 +436,14 @@ def run_montecarlo(scenario: str, *, runs: int, planners: Sequence[str], out_dir
         ``RAY_ADDRESS``, else a local instance with ``workers`` CPUs.
     overrides : scenario overrides applied to every run.
     progress : called with (finished, total) after every run.
+    command : the command line that started the sweep, for the summary's
+        ``provenance`` section (:mod:`jet_mj.experiments.provenance`).
 
     Returns
     -------
     The summary (also written to ``out_dir / summary.json``), with a
-    ``resume`` section saying what was found on disk.
+    ``resume`` section saying what was found on disk and a ``provenance``
+    section (command, commit and date at the start of this invocation).
     """
     if runs < 1:
         raise ScenarioError(f"--runs {runs}: must be at least 1")
@@ -450,6 +455,9 @@ def run_montecarlo(scenario: str, *, runs: int, planners: Sequence[str], out_dir
         require_ray()
     elif ray_address is not None:
         raise ScenarioError(f"--ray-address {ray_address!r}: needs --backend ray")
+    from jet_mj.experiments.provenance import provenance
+
+    origin = provenance(command)  # the commit the runs start from
     # Fail on bad input before spending any time.
     loaded = [load_scenario(scenario, [*overrides, f'planner.name="{planner}"'])
               for planner in planners]
@@ -508,7 +516,8 @@ def run_montecarlo(scenario: str, *, runs: int, planners: Sequence[str], out_dir
     rows = [row for key, row in sorted(final.done.items()) if key in wanted]
     summary = {"scenario": scenario, "runs_per_planner": runs, "root_seed": root_seed,
                "planners": summarise(rows),
-               "resume": {"reused_runs": total - len(todo), "damaged_lines": list(state.damaged)}}
+               "resume": {"reused_runs": total - len(todo), "damaged_lines": list(state.damaged)},
+               "provenance": origin}
     write_json_atomic(out_dir / SUMMARY_FILE, summary)
     durations = {s.duration_s for s in loaded}
     levels = {1.0 - s.planner.alpha for s in loaded}

@@ -1603,8 +1603,8 @@ class StudyParams:
 
 
 def run_study(name: str, out_dir: Path, *, quick: bool = False,
-              progress: Progress | None = None, params: StudyParams | None = None
-              ) -> dict[str, Any]:
+              progress: Progress | None = None, params: StudyParams | None = None,
+              command: str | None = None) -> dict[str, Any]:
     """Run study ``name``, write ``out_dir/study.json`` and its figures, return the dict.
 
     Parameters
@@ -1614,6 +1614,8 @@ def run_study(name: str, out_dir: Path, *, quick: bool = False,
     quick : short episodes / fewer Monte Carlo runs (tests); recorded in the JSON.
     progress : ``progress(done, total)`` as episodes or Monte Carlo batches finish.
     params : study parameters (defaults: :class:`StudyParams`).
+    command : the command line, for the ``provenance`` section
+        (:mod:`jet_mj.experiments.provenance`).
 
     Raises
     ------
@@ -1628,6 +1630,9 @@ def run_study(name: str, out_dir: Path, *, quick: bool = False,
     """
     if name not in STUDIES:
         raise ScenarioError(f"study = {name!r}: must be one of {', '.join(STUDIES)}")
+    from jet_mj.experiments.provenance import provenance
+
+    origin = provenance(command)
     params = params if params is not None else StudyParams()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -1651,7 +1656,7 @@ def run_study(name: str, out_dir: Path, *, quick: bool = False,
         def draw() -> list[str]:
             return _figures_multi(out, body, data, params.multi.snapshot_times_s)
     doc = _to_json({"study": name, "schema_version": STUDY_SCHEMA_VERSION, "quick": quick,
-                    **body, "figures": []})
+                    **body, "figures": [], "provenance": origin})
     write_json_atomic(out / "study.json", doc)
     doc["figures"] = sorted(draw())
     write_json_atomic(out / "study.json", doc)
