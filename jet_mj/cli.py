@@ -1,4 +1,4 @@
-"""The ``jet-mj`` command.
+"""jet-mj: run, sweep and report the MuJoCo testbed for Joint Exploration and Tracking.
 
 Exit codes: 0 done, 2 bad input (one line on stderr naming the field or
 path), 1 an internal error.
@@ -72,8 +72,21 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _version() -> str:
+    """The installed distribution's version (``importlib.metadata``)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("jet-mj")
+    except PackageNotFoundError:  # run from a source tree that is not installed
+        from jet_mj import __version__
+
+        return f"{__version__} (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="jet-mj", description=__doc__.splitlines()[0] if __doc__ else None)
+    parser.add_argument("--version", action="version", version=f"jet-mj {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     sub.add_parser("scenarios", help="list the bundled scenarios")
@@ -152,6 +165,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     val = sub.add_parser("validate-physics", help="physics-fidelity checks -> DIR/physics.json")
     val.add_argument("--out", required=True, help="output folder")
+
+    rep = sub.add_parser("report", help="Markdown tables from summary.json, calibration.json, "
+                         "study.json or bench.json files")
+    rep.add_argument("files", nargs="+", metavar="FILE", help="result files (any of the four)")
+    rep.add_argument("--headline", action="store_true",
+                     help="for a summary.json: the short headline table")
 
     plot = sub.add_parser("plot", help="redraw a run's figures from DIR/trajectory.npz")
     plot.add_argument("dir", help="a `jet-mj run` output folder")
@@ -422,6 +441,17 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_report(args: argparse.Namespace) -> int:
+    from jet_mj.report import ReportError, render
+
+    try:
+        text = render(args.files, headline=args.headline)
+    except ReportError as exc:
+        raise BadInput(str(exc)) from None
+    sys.stdout.write(text)
+    return EXIT_OK
+
+
 def _cmd_validate_physics(args: argparse.Namespace) -> int:
     out = _writable_out(args.out)
     from jet_mj.atomic_io import write_json_atomic
@@ -435,7 +465,7 @@ def _cmd_validate_physics(args: argparse.Namespace) -> int:
 
 COMMANDS = {"scenarios": _cmd_scenarios, "run": _cmd_run, "montecarlo": _cmd_montecarlo,
             "calibrate": _cmd_calibrate,
-            "study": _cmd_study, "bench": _cmd_bench,
+            "study": _cmd_study, "bench": _cmd_bench, "report": _cmd_report,
             "validate-physics": _cmd_validate_physics, "plot": _cmd_plot}
 
 

@@ -6,6 +6,7 @@ import os
 import subprocess
 import sys
 import venv
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -20,6 +21,10 @@ def test_wheel_installs_and_runs_from_another_folder(tmp_path: Path) -> None:
                     str(ROOT)], check=True, timeout=600)
     wheels = list(dist.glob("jet_mj-*.whl"))
     assert len(wheels) == 1
+    with zipfile.ZipFile(wheels[0]) as whl:
+        names = whl.namelist()
+    assert "jet_mj/py.typed" in names  # PEP 561: type checkers use the package's hints
+    assert any(n.endswith("/licenses/LICENSE") or n.endswith("/LICENSE") for n in names)
 
     env_dir = tmp_path / "venv"
     venv.create(env_dir, with_pip=True)
