@@ -4,8 +4,8 @@ The path OCP's functions (``f``, ``g`` and the derivatives ``grad_f``,
 ``jac_g``, ``hess_lag``) are evaluated by CasADi's virtual machines at every
 IPOPT iteration. Generated as C and compiled, the derivatives alone cut a
 warm path solve of a recorded n = 5 episode from 4.10 to 3.13 ms (median),
-and a 60 s ``paper-multi`` episode ran 1.21x faster (BENCHMARKS.md,
-seventh-session run); ``f`` and ``g`` add about 3 %.
+and a 60 s ``paper-multi`` episode runs about 1.1 to 1.2 times faster
+(docs/benchmarks.md); ``f`` and ``g`` add about 3 %.
 
 **The results do not change.** The generated code performs the same IEEE
 double operations in the same order as the virtual machines: it is built

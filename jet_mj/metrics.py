@@ -210,8 +210,8 @@ TIMING_METRICS = frozenset(m.name for m in METRICS if m.timing)
 """The machine-dependent metrics (wall times, ``*_ms``, ``realtime_factor``)."""
 
 DIGEST_KEY = "digest"
-#: The path OCP's health counters, added in the ninth session (after the bench's
-#: reference digests were taken, ``jet_mj.bench.REFERENCE_DIGESTS``).
+#: The path OCP's health counters. The bench's reference digests
+#: (``jet_mj.bench.REFERENCE_DIGESTS``) are taken over the metrics without them.
 PATH_HEALTH_METRICS = ("path_goal_retargets", "path_keepout_dropped", "path_limits_dropped")
 # Metrics added after files were first written: a metrics.json may lack them.
 _ADDED_LATER = frozenset({DIGEST_KEY, *(f"wall_{k}_s" for k in WALL_STAGES),

@@ -42,7 +42,7 @@ The estimators treat this differently, on purpose:
   an unmodelled acceleration that its process noise ``Q`` (and the next
   measurement) must absorb;
 * the untracked-OI belief models the walls as reflecting, exactly as this
-  driver behaves (method of images, see ``DESIGN.md``), and never loses mass
+  driver behaves (method of images, see ``docs/design.md``), and never loses mass
   through them. Obstacles are small and only have their interior mass removed.
 
 With ``deterministic=True`` the driver keeps each OI's commanded velocity

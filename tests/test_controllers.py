@@ -333,7 +333,7 @@ def test_converges_exponentially_from_an_offset(which):
 
 
 def test_controllers_import_neither_mujoco_nor_jet_mj():
-    # controllers/ sits at the bottom of the import graph (DESIGN.md).
+    # controllers/ sits at the bottom of the import graph (docs/design.md).
     import subprocess
     import sys
 

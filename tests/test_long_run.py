@@ -41,15 +41,12 @@ instrumented run, whose figures are below):
   with 20 or more such solves does not trend up over the run: the
   least-squares slope over the minutes passes a one-sided t-test at 2.5 % / 4
   (Bonferroni over the four kinds), its standard error from the spread
-  between minutes (``_per_kind_trend``). Until the fourteenth session the
-  test compared the last minute with the first, up to 2.5 bootstrap
-  standard errors of the solves within the two minutes. That treated a
-  minute's solves as independent, and the minutes differ by more than that
-  (below: exploring warm 13 in minute 2 between 11 and 11). With wall-aware
-  tracks (``estimation.track_walls``) its first minute gave 9 and its last
-  11 against an allowance of 2.0, and it failed; the per-minute values of
-  that run are printed by the fixture (first and last minute per kind, as
-  before, are printed too, not judged).
+  between minutes (``_per_kind_trend``). A comparison of the last minute
+  with the first, with the bootstrap standard errors of the solves within
+  the two minutes, would treat a minute's solves as independent, and the
+  minutes differ by more than that (exploring warm: 13 in minute 2 between
+  11 and 11). The fixture prints the per-minute values, and the first and
+  last minute per kind, not judged.
 - Why per solve and not per planning step. The step-level p95 (printed) was
   64 iterations in the first minute and 85 in the last (seed 0), and 55
   against 86 over the steps with three tracks, but the minutes carry

@@ -66,7 +66,7 @@ def test_report_is_json_and_complete(report):
     tracking = report["tracking_accuracy"]
     assert tracking["headroom"]["max_speed_m_s"] == HEADROOM_MAX_SPEED_M_S
     assert tracking["saturated_default_limit"]["max_speed_m_s"] == 1.0
-    # Recorded, not judged: speed is a benchmark (BENCHMARKS.md), never a timed assertion.
+    # Recorded, not judged: speed is a benchmark (docs/benchmarks.md), never a timed assertion.
     assert math.isfinite(report["runtime_s"]) and report["runtime_s"] > 0
 
 

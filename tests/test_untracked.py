@@ -187,8 +187,8 @@ def test_forward_camera_detection_prob_is_exact_without_walls():
 def test_wall_update_does_not_count_a_robot_twice():
     # A robot 0.3 m from a wall over a uniform belief. The mass left between the
     # robot and the wall (a 3 m x 0.6 m band) must match the grid's; counting
-    # the robot's mirror image as a second detector everywhere (DESIGN.md's
-    # trap) leaves only 82 % of it (computed on the grid below).
+    # the robot's mirror image as a second detector everywhere leaves only 82 % of
+    # it (computed on the grid below).
     b = UntrackedBelief(UntrackedBelief.uniform_prior(ARENA), PAPER, ARENA)
     g = _grid_like(b)
     twice = _grid_like(b)

@@ -17,7 +17,7 @@ arranged for the state order (px, py, vx, vy); the matrices come from
 simulated OIs.
 
 The OIs bounce off the arena's walls, so with ``TrackFilterParams.wall_box_m``
-(``estimation.track_walls``, the default since the fourteenth session) every
+(``estimation.track_walls``, on by default) every
 prediction that leaves the box is folded back in (:func:`reflect_at_walls`).
 Without it (the paper's model) a track runs on through the wall after a bounce,
 and a second track may be confirmed on the same OI (docs/studies.md, study 2).

@@ -5,8 +5,8 @@ GM_Unknown): a Gaussian mixture that only ever receives *negative*
 measurements, ``p(a) <- p(a) prod_i (1 - P(O=1 | x_i, a))`` (eq. GM_Sensor),
 and diffuses between them.
 
-The walled arena (DESIGN.md, "Modelling defaults")
---------------------------------------------------
+The walled arena (docs/design.md, "Modelling choices")
+------------------------------------------------------
 OIs cannot leave the arena, so the motion model reflects at the walls. The
 belief is held by the **method of images**: a mixture ``f`` of *primary*
 components, all centred inside the arena, whose density inside the arena is
@@ -20,7 +20,7 @@ than ``image_sigmas`` standard deviations from a wall need none).
 * **Negative update.** ``b(a) L(a)`` with ``L = prod_i (1 - P_d(x_i, .))`` is
   the image sum of ``f(u) L(fold(u))``: every image region is updated with
   the robots *reflected into that region*, never with every image of every
-  robot (which counts a robot near a wall twice; DESIGN.md's "trap").
+  robot (which would count a robot near a wall twice).
   Only components some detector reaches (expected detection >= ``reach_tol``)
   are touched. They are **split** (moment-preserving five-way splits along
   the major axis) while a piece is larger than ``split_std_ratio`` detector

@@ -70,12 +70,10 @@ class Case:
     overrides: tuple[str, ...] = ()
 
 
-# 12 runs x 20 s for every planner. (greedy-nbv had 2 runs from a start with
-# its OIs already tracked until the fifth session: its NBV solves
-# were infeasible, and at 0.06-0.13x real time 12 runs would have cost 30-60 CPU
-# minutes. With the NBV's relaxations where the paper's constraints have no
-# solution, jet_mj.planning.nbv.required_separation and goal_boxes, it runs at
-# about real time.)
+# 12 runs x 20 s for every planner. greedy-nbv runs at about real time thanks to the
+# NBV's relaxations where the paper's constraints have no solution
+# (jet_mj.planning.nbv.required_separation and goal_boxes); without them its NBV
+# solves are infeasible from the usual start.
 CASES: tuple[Case, ...] = (
     Case(planner="jet", runs=12, duration_s=20.0),
     Case(planner="lawnmower", runs=12, duration_s=20.0),

@@ -2,7 +2,7 @@
 
 Building a robot's path NLP takes about 0.12 s and the NBV shapes of a
 five-robot team about 0.3 s, against about 3 s for a 5 s ``paper-multi``
-episode: a Monte Carlo worker, a test session or a bench that runs episode
+episode: a Monte Carlo worker, a pytest run or a bench that runs episode
 after episode rebuilt identical problems every time. The built problems are
 stateless (every warm start and counter lives in the optimiser instance that
 uses them, and IPOPT starts from the arguments of each call), so every robot

@@ -127,10 +127,8 @@ only where a stop from the top wheel rate ``w_max`` does not fit in the
 margin, ``(w_max r)^2 / (2 a r) > arena_margin_m``: 0.92 m at study 1's
 2.27 m/s, against 0.15 m at 0.9 m/s. At 1 m/s it would bind at every NBV
 point on the NBV's own 0.3 m arena margin and make the robot arrive there at
-rest; measured on 20-seed ``paper-multi`` sweeps with the limits on (the
-bound at every speed, commit ``9273bc5``), that cost 0.04 to 0.05 of
-horizon detection rate on both root seeds (0.592 and 0.534 against 0.630
-and 0.584).
+rest; on 20-seed ``paper-multi`` sweeps with the limits on, a bound at every
+speed costs 0.04 to 0.05 of horizon detection rate on both root seeds.
 Turns are the second limit. The wheel-rate bounds ``|v| + |omega| L / 2 <=
 v_max`` allow a centripetal acceleration ``|v omega|`` of up to ``v_max^2 /
 (2 L)`` (at ``v = v_max / 2``): 1.7 m/s^2 at 1 m/s, but 10.4 m/s^2 at
@@ -180,7 +178,7 @@ happened): a warm solve of a recorded episode's problems goes from 4.10 to
 ``lam_p``, the parameters' multipliers, which nothing reads: CasADi
 computed them after every solve from the Lagrangian's gradient in all
 6 n_s K + ... parameters. On 380 replayed warm solves that is 5 % of a
-solve (2.90 -> 2.75 ms median), with identical outputs (eighth session).
+solve (2.90 -> 2.75 ms median), with identical outputs.
 
 Pruning
 -------

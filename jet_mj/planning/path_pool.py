@@ -2,7 +2,7 @@
 
 A planning step solves one path OCP per robot (:class:`PathOptimizer`), and the
 solves are independent. Threads cannot run them side by side: CasADi's IPOPT
-and MUMPS serialise (BENCHMARKS.md, "Solving the robots' paths in threads").
+and MUMPS serialise (docs/benchmarks.md, "Threads").
 Processes can. :class:`PathSolverPool` keeps robot ``i``'s optimiser in
 process ``i % workers`` for the whole episode (process 0 is the planner's
 own), so each optimiser sees the same calls in the same order as in a serial

@@ -29,7 +29,7 @@ _SWEEPS: dict[str, dict[str, Any]] = {}
 
 
 def _sweep(case: Case, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    """The case's new sweep, run once per session (2 workers: CI has 2 cores)."""
+    """The case's new sweep, run once per pytest run (2 workers: CI has 2 cores)."""
     if case.planner not in _SWEEPS:
         _SWEEPS[case.planner] = run_case(case, tmp_path_factory.mktemp(case.planner),
                                          workers=2)
