@@ -57,7 +57,7 @@ ALLOWED: dict[str, tuple[str, ...]] = {
 }
 """Per file, substrings of the lines whose matches are legitimate (``*``: the whole file)."""
 
-PENDING_FILES = {"docs/testbed.md"}
+PENDING_FILES = {"docs/testbed.md", "scripts/upgrade-deps"}
 """Files that other branches add; a link to one is not an error while it is missing."""
 
 
