@@ -44,7 +44,12 @@ def test_calibrate_pools_the_checks_and_resumes(tmp_path: Path,
     for level in (0.5, 0.9):
         summary = json.loads((out / level_dir_name(level) / "summary.json").read_text())
         assert summary["resume"]["reused_runs"] == 2
-    assert json.loads((out / "calibration.json").read_text()) == report
+    again = json.loads((out / "calibration.json").read_text())
+    # The same report; only its provenance (the date of this invocation) may differ.
+    assert {k: v for k, v in again.items() if k != "provenance"} == {
+        k: v for k, v in report.items() if k != "provenance"}
+    assert again["provenance"]["command"] == "jet-mj " + " ".join([*ARGS, "--out", str(out)])
+    assert again["provenance"]["commit"] and again["provenance"]["date"]
 
 
 def test_each_level_runs_with_alpha_one_minus_level(tmp_path: Path,
