@@ -179,21 +179,23 @@ def test_the_path_check_catches_a_missing_file(tmp_path: Path) -> None:
 
 
 def test_report_blocks_match_their_result_files() -> None:
-    blocks = 0
+    shown: set[Path] = set()
     for doc in _docs():
-        blocks += len(BLOCK_RE.findall(doc.read_text(encoding="utf-8")))
+        text = doc.read_text(encoding="utf-8")
+        for m in BLOCK_RE.finditer(text):
+            shown |= {(ROOT / w).resolve() for w in m.group("args").split()
+                      if not w.startswith("--")}
         stale = stale_blocks(doc, ROOT)
         assert not stale, (f"{doc.relative_to(ROOT)}: report blocks out of date for "
                            f"{stale}; run scripts/regen-docs")
-    assert blocks >= 2  # the README's headline table and docs/results.md
+    committed = {f.resolve() for f in (ROOT / "docs" / "results").rglob("*.json")}
+    assert committed <= shown, f"result files no table shows: {sorted(committed - shown)}"
 
 
 def test_result_files_carry_their_provenance() -> None:
     import json
 
-    files = sorted((ROOT / "docs" / "results").rglob("*.json"))
-    assert files
-    for f in files:
+    for f in sorted((ROOT / "docs" / "results").rglob("*.json")):
         origin = json.loads(f.read_text())["provenance"]
         assert origin["command"].startswith("jet-mj "), f
         assert origin["commit"] and not origin["commit"].endswith("+uncommitted"), f
