@@ -26,9 +26,10 @@ kind                        effect
 ==========================  ==============================================================
 
 Everything random (corrupt values, where extra OIs enter) is drawn from the
-episode's ``faults`` stream, so scenarios without faults draw exactly what they
-drew before this module existed. The schedule also keeps per-fault counters,
-reported in ``metrics.json`` under ``faults`` (:meth:`FaultSchedule.report`).
+episode's ``faults`` stream, the last of the episode's streams, so a scenario
+without faults draws the same numbers as if faults did not exist. The schedule
+also keeps per-fault counters, reported in ``metrics.json`` under ``faults``
+(:meth:`FaultSchedule.report`).
 """
 
 from __future__ import annotations

@@ -83,8 +83,8 @@ reach, the solve still returns the closest wheel-feasible path (status
 ``"relaxed"`` within ``relaxed_tolerance_m``, ``"retargeted"`` beyond) instead
 of failing. Retargeting here, and not by moving the goal in the caller, keeps
 the goal fixed through the horizon, so the next call still continues this one
-(an earlier version projected the goal onto the reachable disc every step and
-lost the warm start in about 45 % of solves).
+(projecting the goal onto the reachable disc every step would change it, and a
+changed goal starts cold).
 
 Keep-out
 --------
