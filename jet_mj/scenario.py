@@ -396,7 +396,7 @@ class EstimationConfig:
     fix_rate_hz : position fixes per second (0: odometry only).
     slip_noise_xy_m2_s, slip_noise_theta_rad2_s : white-noise intensities the
         EKF adds for what odometry misses (wheel slip, tyre compression), per
-        axis, m^2/s and rad^2/s; calibrated against MuJoCo (README).
+        axis, m^2/s and rad^2/s; calibrated against MuJoCo (tests/test_estimation_physics.py).
     loss_threshold_m2 : a track whose position covariance has a spectral norm
         above this is lost (the paper's 0.27 m^2 "two sensor radii").
     loss_timeout_s : ... or when it has gone unseen this long, seconds.
@@ -509,7 +509,7 @@ class FaultConfig:
 
     Each kind uses only its own fields (:data:`FAULT_KINDS`); giving another
     one a non-default value is an error. What each kind does, and its
-    documented outcome, is in :mod:`jet_mj.faults` and the README.
+    documented outcome, is in :mod:`jet_mj.faults` and ``tests/test_faults.py``.
 
     Attributes
     ----------

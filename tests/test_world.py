@@ -221,8 +221,9 @@ def test_equal_wheel_commands_drive_straight_at_r_omega(wheel_rad_s: float) -> N
     end = w.robot_poses()[0]
     v, yaw_rate = w.robot_body_velocities()[0]
     # Steady speed r w within 0.2 %: measured 0.02 % short, the tyre's 0.02 mm contact
-    # sag shortening the rolling radius (README); the wheels themselves run at the
-    # command within 0.1 % (frictionless caster, so no steady load on the motors).
+    # sag shortening the rolling radius (models/diff_drive/README.md); the wheels
+    # themselves run at the command within 0.1 % (frictionless caster, so no steady
+    # load on the motors).
     assert v == pytest.approx(R_WHEEL * wheel_rad_s, rel=2e-3)
     np.testing.assert_allclose(w.wheel_speeds()[0], wheel_rad_s, rtol=1e-3)
     distance = np.hypot(*(end[:2] - start[:2]))

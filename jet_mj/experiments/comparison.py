@@ -5,7 +5,7 @@ Both are drawn from the sweep's ``summary.json`` (see
 recomputed, only formatted. :func:`jet_mj.experiments.montecarlo.run_montecarlo`
 rewrites them (atomically) every time it writes ``summary.json``, resumes included.
 
-The table formats numbers as README.md's "Planner comparison" table does: rates
+The table formats numbers as ``jet-mj report`` does (:mod:`jet_mj.report`): rates
 with 3 decimals (the loss rate with 2), fractions as percentages, intervals 95 %
 (Wilson for proportions, bootstrap for the mean loss rate).
 """

@@ -143,7 +143,7 @@ within a second, then the OI lost). With
 
 Off by default: at ``paper-multi``'s 1 m/s the plans are flown with a
 reference gap of about 2 cm without them, and the published sweeps use the
-kinematic problem (README, "Design notes", has a 20-seed run with them on).
+kinematic problem (docs/design.md, "Dynamic limits for the path OCP").
 
 Multi-start
 -----------
