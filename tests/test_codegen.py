@@ -103,6 +103,7 @@ def _plans(monkeypatch: pytest.MonkeyPatch, switch: str) -> tuple[str, list[np.n
     return result.metrics["digest"], states
 
 
+@pytest.mark.slow
 @needs_cc
 def test_compiled_and_interpreted_plans_are_bit_identical(cache: Path,
                                                           monkeypatch: pytest.MonkeyPatch

@@ -186,6 +186,7 @@ def _simulate(seed: int, truth_p: LocalizationParams, filter_p: LocalizationPara
 NEES_LO, NEES_HI = chi2.ppf([0.025, 0.975], 3 * N_RUNS) / N_RUNS
 
 
+@pytest.mark.slow
 def test_nees_time_averaged_consistent():
     p = LocalizationParams()
     nees = np.array([_simulate(1000 + s, p)[0] for s in range(N_RUNS)])

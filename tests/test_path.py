@@ -114,7 +114,8 @@ def test_solution_meets_terminal_wheel_and_dynamics_constraints(ring: PathOptimi
     assert sol.n_components == 24 and sol.pruned_bound_s >= 0.0
 
 
-@pytest.mark.parametrize("detector", [RING, CAMERA], ids=["ring", "forward-camera"])
+@pytest.mark.parametrize("detector", [RING, pytest.param(CAMERA, marks=pytest.mark.slow)],
+                         ids=["ring", "forward-camera"])
 def test_objective_matches_independent_integral(detector: DetectionModel) -> None:
     opt = PathOptimizer(PathParams(), LIMITS, detector)
     rng = np.random.default_rng(11)
@@ -346,7 +347,8 @@ def test_same_inputs_give_identical_outputs() -> None:
         assert (x.objective, x.iterations, x.status) == (y.objective, y.iterations, y.status)
 
 
-@pytest.mark.parametrize("detector", [RING, CAMERA], ids=["ring", "forward-camera"])
+@pytest.mark.parametrize("detector", [RING, pytest.param(CAMERA, marks=pytest.mark.slow)],
+                         ids=["ring", "forward-camera"])
 def test_closed_form_derivatives_match_finite_differences(detector: DetectionModel) -> None:
     """The hand-assembled gradient and Hessian given to IPOPT are the true ones."""
     opt = PathOptimizer(PathParams(n_knots=4, max_components=5), LIMITS, detector)

@@ -16,7 +16,7 @@ from jet_mj.scenario import load_scenario
 from jet_mj.sensing.detector import DetectionModel
 
 
-@pytest.mark.parametrize("workers", [2, 3])
+@pytest.mark.parametrize("workers", [2, pytest.param(3, marks=pytest.mark.slow)])
 def test_pooled_paths_give_the_serial_episode_bit_for_bit(workers: int) -> None:
     """Robot i's optimiser lives in one process all episode, so nothing may change.
 

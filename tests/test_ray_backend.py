@@ -24,6 +24,7 @@ def _import_ray():
     return pytest.importorskip("ray", reason="the ray extra is not installed")
 
 
+@pytest.mark.slow
 def test_ray_backend_matches_the_process_backend(tmp_path: Path) -> None:
     ray = _import_ray()
     process = run_montecarlo("paper-multi", runs=2, planners=["jet"],

@@ -235,6 +235,7 @@ RUN_KEYS = ("mean_distance_to_oi_path_m", "mean_distance_to_oi_m", "prior_mass_s
             "oi_path_deviation_from_ideal_max_m", "robot_max_speed_m_s")
 
 
+@pytest.mark.slow
 def test_control_authority_quick(tmp_path):
     doc = S.run_study("control-authority", tmp_path, quick=True)
     assert doc["quick"] is True
@@ -260,6 +261,7 @@ def test_control_authority_quick(tmp_path):
     assert json.loads((tmp_path / "study.json").read_text()) == doc
 
 
+@pytest.mark.slow
 def test_multi_quick(tmp_path):
     doc = S.run_study("multi", tmp_path, quick=True)
     assert doc["duration_s"] == pytest.approx(8.2)

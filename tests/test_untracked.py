@@ -184,6 +184,7 @@ def test_forward_camera_detection_prob_is_exact_without_walls():
 # ---------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_wall_update_does_not_count_a_robot_twice():
     # A robot 0.3 m from a wall over a uniform belief. The mass left between the
     # robot and the wall (a 3 m x 0.6 m band) must match the grid's; counting
