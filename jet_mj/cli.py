@@ -1,4 +1,4 @@
-"""The ``jet-mj`` command.
+"""jet-mj: run, sweep and report the MuJoCo testbed for Joint Exploration and Tracking.
 
 Exit codes: 0 done, 2 bad input (one line on stderr naming the field or
 path), 1 an internal error.
@@ -72,8 +72,21 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _version() -> str:
+    """The installed distribution's version (``importlib.metadata``)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("jet-mj")
+    except PackageNotFoundError:  # run from a source tree that is not installed
+        from jet_mj import __version__
+
+        return f"{__version__} (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="jet-mj", description=__doc__.splitlines()[0] if __doc__ else None)
+    parser.add_argument("--version", action="version", version=f"jet-mj {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     sub.add_parser("scenarios", help="list the bundled scenarios")
@@ -156,6 +169,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     val = sub.add_parser("validate-physics", help="physics-fidelity checks -> DIR/physics.json")
     val.add_argument("--out", required=True, help="output folder")
+
+    rep = sub.add_parser("report", help="Markdown tables from summary.json, calibration.json, "
+                         "study.json or bench.json files")
+    rep.add_argument("files", nargs="+", metavar="FILE", help="result files (any of the four)")
+    rep.add_argument("--headline", action="store_true",
+                     help="for a summary.json: the short headline table")
 
     plot = sub.add_parser("plot", help="redraw a run's figures from DIR/trajectory.npz")
     plot.add_argument("dir", help="a `jet-mj run` output folder")
@@ -362,7 +381,8 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
         summary = run_montecarlo(args.scenario, runs=args.runs, planners=planners, out_dir=out,
                                  root_seed=args.seed, workers=args.workers,
                                  backend=args.backend, ray_address=args.ray_address,
-                                 overrides=overrides, progress=bar.update)
+                                 overrides=overrides, progress=bar.update,
+                                 command=getattr(args, "command_line", None))
     finally:
         bar.close()
     for planner, row in summary["planners"].items():
@@ -388,7 +408,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
                                  out_dir=out, root_seed=args.seed, workers=args.workers,
                                  backend=args.backend, ray_address=args.ray_address,
                                  planner=args.planner, overrides=overrides,
-                                 progress=bar.update)
+                                 progress=bar.update, command=getattr(args, "command_line", None))
     finally:
         bar.close()
     print(format_table(report))
@@ -404,7 +424,8 @@ def _cmd_study(args: argparse.Namespace) -> int:
     # Units are episodes, or batches of the covariance study's Monte Carlo runs.
     bar = _RunBar(f"study {args.name}", args.quiet, unit="job")
     try:
-        run_study(args.name, out, quick=args.quick, progress=bar.update)
+        run_study(args.name, out, quick=args.quick, progress=bar.update,
+                  command=getattr(args, "command_line", None))
     finally:
         bar.close()
     print(f"{out}/study.json")
@@ -422,9 +443,21 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             m, sec = divmod(int(time.perf_counter() - tic), 60)
             print(f"jet-mj bench [{m:02d}:{sec:02d}] {msg}", file=sys.stderr, flush=True)
 
-    print(format_table(run_bench(out, quick=args.quick, progress=say)))
+    print(format_table(run_bench(out, quick=args.quick, progress=say,
+                                 command=getattr(args, "command_line", None))))
     print(f"{out}/bench.json")
     print(f"{out}/bench.png")
+    return EXIT_OK
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from jet_mj.report import ReportError, render
+
+    try:
+        text = render(args.files, headline=args.headline)
+    except ReportError as exc:
+        raise BadInput(str(exc)) from None
+    sys.stdout.write(text)
     return EXIT_OK
 
 
@@ -441,7 +474,7 @@ def _cmd_validate_physics(args: argparse.Namespace) -> int:
 
 COMMANDS = {"scenarios": _cmd_scenarios, "run": _cmd_run, "montecarlo": _cmd_montecarlo,
             "calibrate": _cmd_calibrate,
-            "study": _cmd_study, "bench": _cmd_bench,
+            "study": _cmd_study, "bench": _cmd_bench, "report": _cmd_report,
             "validate-physics": _cmd_validate_physics, "plot": _cmd_plot}
 
 
@@ -451,6 +484,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     try:
         args = build_parser().parse_args(argv)
+        from jet_mj.experiments.provenance import command_line
+
+        args.command_line = command_line(argv)
         return COMMANDS[args.command](args)
     except (BadInput, ScenarioError) as exc:
         print(f"jet-mj: error: {exc}", file=sys.stderr)

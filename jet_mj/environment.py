@@ -6,7 +6,7 @@ OpenBLAS they bundle), CasADi (IPOPT and MUMPS), and the same OpenBLAS kernel,
 which OpenBLAS picks by CPU at run time (``Haswell`` on an AVX2 machine,
 ``SkylakeX`` on an AVX-512 one). A reference digest is stored with the
 environment it was made on, so a different environment is reported as such
-("made on mujoco 4.0.1, running 4.2.0"), never as a changed result.
+("made on mujoco 4.0.1, running mujoco 4.2.0"), never as a changed result.
 """
 
 from __future__ import annotations
