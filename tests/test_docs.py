@@ -57,10 +57,6 @@ ALLOWED: dict[str, tuple[str, ...]] = {
 }
 """Per file, substrings of the lines whose matches are legitimate (``*``: the whole file)."""
 
-PENDING_FILES = {"docs/testbed.md", "scripts/upgrade-deps"}
-"""Files that other branches add; a link to one is not an error while it is missing."""
-
-
 def _text_files() -> list[Path]:
     files: list[Path] = []
     for tree in TREES:
@@ -135,6 +131,8 @@ CODE_RE = re.compile(r"`([^`\n]+)`")
 TOP_LEVEL = {"jet_mj", "tests", "docs", "scripts", "models", "controllers", ".ci", "examples"}
 ROOT_FILES = {"README.md", "LICENSE", "CHANGELOG.md", "pyproject.toml", "requirements.lock"}
 PATH_RE = re.compile(r"^[A-Za-z0-9_.][A-Za-z0-9_./-]*$")
+ENV_ID_RE = re.compile(r"^[A-Za-z0-9_]+/[A-Za-z0-9_]+-v[0-9]+$")
+"""A Gymnasium id (``namespace/Name-vN``), which reads like a path but is not one."""
 
 
 def _docs() -> list[Path]:
@@ -153,7 +151,7 @@ def _named_paths(path: Path) -> list[tuple[int, str, Path]]:
         for m in CODE_RE.finditer(line):
             word = m.group(1).strip().rstrip(":,")
             word = word.split("::", 1)[0]
-            if not PATH_RE.match(word) or ".." in word:
+            if not PATH_RE.match(word) or ".." in word or ENV_ID_RE.match(word):
                 continue
             first = word.split("/", 1)[0]
             if word in ROOT_FILES or (first in TOP_LEVEL and "/" in word):
@@ -165,8 +163,7 @@ def test_every_named_file_exists() -> None:
     missing = []
     for doc in _docs():
         for number, written, target in _named_paths(doc):
-            rel = target.relative_to(ROOT).as_posix() if target.is_relative_to(ROOT) else None
-            if not target.exists() and rel not in PENDING_FILES:
+            if not target.exists():
                 missing.append(f"{doc.relative_to(ROOT)}:{number}: {written}")
     assert not missing, "missing files:\n" + "\n".join(missing)
 
