@@ -160,7 +160,16 @@ def _fmt(v: Any, digits: int = 3) -> str:
 
 
 def render_bench(doc: Mapping[str, Any]) -> str:
-    """The speed goals of a ``bench.json``: each measured value against its goal."""
+    """The speed goals of a ``bench.json``, then every figure as ``jet-mj bench`` prints it.
+
+    Returns
+    -------
+    Markdown: a title line, the goals table (each measured value against its
+    goal), the plain-text table of :func:`jet_mj.bench.format_table` in a code
+    block, and the provenance line.
+    """
+    from jet_mj.bench import format_table
+
     rows = []
     for g in doc["goals"].values():
         passed = g.get("pass")
@@ -171,7 +180,8 @@ def render_bench(doc: Mapping[str, Any]) -> str:
     title = (f"Speed goals, {env}" + (" (quick)" if doc.get("quick") else "")
              + f": {met} of {len(rows)} met.")
     return "\n".join([title, "", *_table(["goal", "measured", "goal value", "verdict"], rows),
-                      "", provenance_line(doc)]) + "\n"
+                      "", "```", format_table(dict(doc)).rstrip("\n"), "```", "",
+                      provenance_line(doc)]) + "\n"
 
 
 def render(paths: Sequence[str | Path], *, headline: bool = False) -> str:

@@ -79,6 +79,9 @@ def test_calibration_study_and_bench_render(tmp_path: Path) -> None:
     bench = render([_write(tmp_path, "bench.json", BENCH)])
     assert "| path OCP p95 <= 10 ms | 7.40 | <= 10 | met |" in bench
     assert "1 of 1 met" in bench
+    # every figure follows, as jet-mj bench prints it, in a code block
+    table = bench.split("```\n", 2)[1]
+    assert table.startswith("jet-mj bench") and "path OCP warm, ours (IPOPT)" in table
 
 
 def test_a_file_without_provenance_says_so(tmp_path: Path) -> None:
