@@ -1612,6 +1612,8 @@ def run_study(name: str, out_dir: Path, *, quick: bool = False,
     name : one of :data:`STUDIES`.
     out_dir : output folder (created).
     quick : short episodes / fewer Monte Carlo runs (tests); recorded in the JSON.
+        Without it the covariance study also reruns :func:`calibrate_noise` and
+        records its result under ``calibration.search`` (about 15 s).
     progress : ``progress(done, total)`` as episodes or Monte Carlo batches finish.
     params : study parameters (defaults: :class:`StudyParams`).
     command : the command line, for the ``provenance`` section
@@ -1641,6 +1643,12 @@ def run_study(name: str, out_dir: Path, *, quick: bool = False,
         if quick:
             cp = CovarianceStudyParams(**{**asdict(cp), "runs": params.quick_covariance_runs})
         body, samples = covariance_study(cp, progress=progress)
+        if not quick:
+            # The noise search behind the committed constants (its own seed: no study
+            # number depends on it), recorded beside them; the loss grid is left out.
+            search = calibrate_noise().to_dict()
+            search.pop("grid_loss")
+            body["calibration"]["search"] = search
 
         def draw() -> list[str]:
             return _figures_covariance(out, samples)
