@@ -175,6 +175,10 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("files", nargs="+", metavar="FILE", help="result files (any of the four)")
     rep.add_argument("--headline", action="store_true",
                      help="for a summary.json: the short headline table")
+    rep.add_argument("--table", metavar="NAME",
+                     help="for a study.json: only this table (covariance: paper, bounds, "
+                          "calibration; control-authority: seeds, steps, seed-0, riding; "
+                          "multi: summary)")
 
     plot = sub.add_parser("plot", help="redraw a run's figures from DIR/trajectory.npz")
     plot.add_argument("dir", help="a `jet-mj run` output folder")
@@ -454,7 +458,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
     from jet_mj.report import ReportError, render
 
     try:
-        text = render(args.files, headline=args.headline)
+        text = render(args.files, headline=args.headline, table=args.table)
     except ReportError as exc:
         raise BadInput(str(exc)) from None
     sys.stdout.write(text)

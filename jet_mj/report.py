@@ -14,7 +14,8 @@ A document holds report output between marker comments::
     <!-- end jet-mj report -->
 
 The opening marker carries the command's arguments (paths relative to the
-repository root). :func:`regenerate` rewrites every such block from its files
+repository root; options as ``--headline`` or ``--table=NAME``, one word each).
+:func:`regenerate` rewrites every such block from its files
 (``scripts/regen-docs``), and :func:`stale_blocks` lists the blocks that differ
 from what the files give (``tests/test_docs.py``), so a table cannot drift from
 its data.
@@ -130,22 +131,267 @@ def _verdicts(name: str, checks: Mapping[str, Any]) -> list[str]:
     return _table([name, "verdict"], rows) if rows else []
 
 
-def render_study(doc: Mapping[str, Any]) -> str:
-    """The verdicts of a ``study.json`` (and the covariance study's figures)."""
+def _pm(mean: float, se: float | None, digits: int) -> str:
+    """``mean ± se`` (the mean alone when there is no standard error)."""
+    return f"{mean:.{digits}f}" + ("" if se is None else f" ± {se:.{digits}f}")
+
+
+Tables = dict[str, list[str]]
+"""A study's tables by name: each a title line, a blank line and the table's lines."""
+
+
+def _study_covariance_tables(doc: Mapping[str, Any]) -> Tables:
+    """Study 3's tables: ``paper`` (results against the paper), ``bounds`` and ``calibration``.
+
+    Parameters
+    ----------
+    doc : the ``study.json`` of ``jet-mj study covariance``.
+
+    Returns
+    -------
+    The tables by name; ``calibration`` only when the file holds the noise search
+    (a full run).
+    """
+    params, tol, results = doc["params"], doc["tolerances"], doc["results"]
+    paper_rows, bound_rows = [], []
+    for p, r in results.items():
+        for key, ref in r.get("paper", {}).items():
+            value, se, diff = r[key], r[f"{key}_se"], r["minus_paper"][key]
+            if key == "mean_m2":
+                cells = ["mean", f"{value:.4f} m^2", f"{se:.4f}", f"{ref:.3f} m^2",
+                         f"{100 * diff / ref:+.1f} %"]
+            else:
+                cells = [f"fraction < {key.removeprefix('fraction_below_')} m^2",
+                         f"{100 * value:.2f} %", f"{100 * se:.2f} pp", f"{100 * ref:.1f} %",
+                         f"{100 * diff:+.2f} pp"]
+            paper_rows.append([p, *cells, _fmt(r["pass"][key])])
+        b = r["bounds_m2"]
+        gap = b["upper_final_minus_mean_in_se"]
+        inside = (f"{_fmt(b['mc_mean_within_final_bounds'])} ({abs(gap):.1f} SE "
+                  f"{'below' if gap >= 0 else 'above'} the upper)")
+        bound_rows.append([p, f"{b['sinopoli_lower_limit']:.4f}",
+                           _pm(r["mean_m2"], r["mean_m2_se"], 4),
+                           f"{b['sinopoli_upper_limit']:.4f}",
+                           f"{b['sinopoli_prior_lower_limit_S']:.3f}, "
+                           f"{b['sinopoli_prior_upper_limit_V']:.3f}", inside])
+    tables = {
+        "paper": [
+            f"Seed {params['seed']}, {params['runs']:,} runs per `p`. Pass: a fraction within "
+            f"{100 * tol['fraction_abs']:g} pp of the paper's, a mean within "
+            f"{100 * tol['mean_rel']:g} %.", "",
+            *_table(["`1 - alpha`", "statistic", "this study", "MC std. error", "paper",
+                     "difference", "pass"], paper_rows)],
+        "bounds": [
+            f"Norms of the bounds' position blocks, m^2; the MC mean with one standard error; "
+            f"inside: between the finite-horizon bounds at `k = {params['horizons']}`.", "",
+            *_table(["`p`", "lower `(1-p) S`", "MC mean", "upper `h(V)`",
+                     "Sinopoli's `S`, `V` (prediction)", "MC mean inside?"], bound_rows)],
+    }
+    search = doc.get("calibration", {}).get("search")
+    if search:
+        g, best, ref = search["grid"], search["grid_best"], search["refined"]
+        used = doc["calibration"]
+        tables["calibration"] = [
+            f"Grid of {len(g['q_m2_s3'])} x {len(g['meas_std_m'])} points with {g['runs']:,} "
+            f"runs each, Nelder-Mead from the best with {g['refine_runs']:,} runs, seed "
+            f"{g['seed']}; the study runs with the last row.", "",
+            *_table(["", "q (m^2/s^3)", "sigma (m)", "loss"], [
+                ["best grid point", f"{best['q_m2_s3']:.4f}", f"{best['meas_std_m']:.3f}",
+                 f"{best['loss']:.2f}"],
+                ["refined", f"{ref['q_m2_s3']:.6f}", f"{ref['meas_std_m']:.4f}",
+                 f"{ref['loss']:.2f}"],
+                ["used by the study", f"**{used['accel_noise_q_m2_s3']:g}**",
+                 f"**{used['meas_std_m']:g}**", ""]])]
+    return tables
+
+
+AUTHORITY_STEP_LABELS = {"mean_distance_to_oi_path_m": "distance to OI path (m)",
+                         "prior_mass_swept": "prior mass swept"}
+"""Row labels of the growth test table, by ``study.json`` key."""
+
+
+def _authority_seed_rows(run: Mapping[str, Any], params: Mapping[str, Any]
+                         ) -> list[tuple[str, str]]:
+    """(label, cell) for one run of the control-authority study's first seed."""
+    m = run["episode_metrics"]
+    first = run["first_contact_s"]
+    return [
+        ("robot top speed (m/s)", f"{run['robot_max_speed_m_s']:.3f}"),
+        ("mean distance to OI path (m)", f"{run['mean_distance_to_oi_path_m']:.3f}"),
+        ("mean same-time distance to OI (m)", f"{run['mean_distance_to_oi_m']:.3f}"),
+        ("prior mass swept", f"{run['prior_mass_swept']:.3f}"),
+        (f"prior mass within {params['swept_radius_m']:g} m of the path",
+         f"{run['prior_mass_within_radius']:.3f}"),
+        ("peak's mass swept", f"{run['peak_mass_swept']:.2f}"),
+        ("closest approach to the peak (m)",
+         f"{run['min_distance_to_peak_m']:.2f} at {run['min_distance_to_peak_at_s']:.1f} s"),
+        (f"crossings of the OI's path ({run['horizons']:.0f} horizons)",
+         str(run["oi_path_crossings"])),
+        ("planned-realised gap (m)", f"{run['planned_realised_gap_m']:.3f}"),
+        (f"same, plans every {params['plan_every_s']:g} s (m)",
+         f"{run['planned_realised_gap_every_plan_period_m']:.3f}"),
+        ("reference gap (controller, m)", f"{run['reference_gap_m']:.3f}"),
+        ("mean planned path length (m)", f"{run['planned_path_length_mean_m']:.2f}"),
+        ("realised top speed (m/s)", f"{run['realised_speed_max_m_s']:.2f}"),
+        ("OI's deviation from its ideal path (max, m)",
+         f"{run['oi_path_deviation_from_ideal_max_m']:.2f}"),
+        ("first robot-OI overlap (s); time overlapping",
+         ("never" if first is None else f"{first:.1f}")
+         + f"; {100 * run['share_of_time_in_contact']:.0f} %"),
+        ("steps in hybrid pursuit", f"{100 * run['share_of_steps_pursuit']:.0f} %"),
+        ("horizon detection rate; track losses",
+         f"{_fmt(m['horizon_detect_rate'], 2)}; {m['track_losses']}"),
+    ]
+
+
+def _study_control_authority_tables(doc: Mapping[str, Any]) -> Tables:
+    """Study 1's tables: ``seeds`` (per authority over the seeds), ``steps`` (the growth
+    test), ``seed-0`` (the first seed's runs, the figure's) and ``riding`` (against pure
+    tracking).
+
+    Parameters
+    ----------
+    doc : the ``study.json`` of ``jet-mj study control-authority``.
+    """
+    params, levels = doc["params"], sorted(doc["by_authority"], key=float)
+    seeds = doc["seeds"]
+    head = ["excess authority (m/s)", *levels]
+    by = [doc["by_authority"][a] for a in levels]
+    per_seed = [
+        ["mean distance to OI path (m)", *(_pm(e["mean_distance_to_oi_path_m"]["mean"],
+                                               e["mean_distance_to_oi_path_m"]["standard_error"],
+                                               3) for e in by)],
+        ["prior mass swept", *(_pm(e["prior_mass_swept"]["mean"],
+                                   e["prior_mass_swept"]["standard_error"], 3) for e in by)],
+        ["closest approach to the peak (m)", *(_pm(e["min_distance_to_peak_m"]["mean"],
+                                                   e["min_distance_to_peak_m"]["standard_error"],
+                                                   2) for e in by)],
+        [f"runs that visit the peak (<= {params['peak_visit_radius_m']:g} m)",
+         *(f"{round(e['visits_peak_share'] * e['runs'])} of {e['runs']}" for e in by)],
+    ]
+    step_rows, t_crit = [], None
+    for key, steps in doc["authority_steps"].items():
+        for st in steps:
+            t_crit = st["t_critical_95"]
+            step_rows.append([AUTHORITY_STEP_LABELS.get(key, f"`{key}`"),
+                              f"{st['from_m_s']:g} -> {st['to_m_s']:g}",
+                              f"{st['mean_difference']:.3f}", _fmt(st["standard_error"]),
+                              "n/a" if st["t"] is None else f"{st['t']:.3g}",
+                              f"{st['seeds_up']} of {len(seeds)}", _fmt(st["grows"])])
+    crit = "" if t_crit is None else f" (critical {t_crit:.2f})"
+    runs = {f"{r['excess_authority_m_s']:g}": r for r in doc["runs"]}
+    cols = [_authority_seed_rows(runs[f"{float(a):g}"], params) for a in levels]
+    seed_rows = [[label, *(c[i][1] for c in cols)] for i, (label, _) in enumerate(cols[0])]
+    riding = doc["riding_reference"]
+    beyond = [doc["beyond_riding"][a] for a in levels]
+
+    def vs(key: str, digits: int, closer: bool) -> list[str]:
+        cells = []
+        for e in beyond:
+            x = e[key]
+            rise = (f"{x['advantage_mean']:.{digits}f}" if closer
+                    else f"{x['advantage_mean']:+.{digits}f}")
+            se = "" if x["standard_error"] is None else f" ± {x['standard_error']:.{digits}f}"
+            cells.append(f"{x['robot_mean']:.{digits}f} ({rise}{se}"
+                         + (" closer" if closer else "")
+                         + f", {x['seeds_better']} of {len(seeds)} seeds)")
+        return cells
+
+    riding_rows = [
+        ["prior mass swept", *vs("prior_mass_swept", 3, False),
+         f"{riding['prior_mass_swept']:.3f}"],
+        ["peak's mass swept", *vs("peak_mass_swept", 3, False),
+         f"{riding['peak_mass_swept']:.3f}"],
+        ["closest approach to the peak (m)", *vs("min_distance_to_peak_m", 2, True),
+         f"{riding['min_distance_to_peak_m']:.2f}"],
+        ["beats riding on all three", *(_fmt(all(x["beats_riding"] for x in e.values()))
+                                         for e in beyond), ""],
+    ]
+    span = f"seeds {seeds[0]} to {seeds[-1]}" if len(seeds) > 1 else f"seed {seeds[0]}"
+    return {
+        "seeds": [f"Over {span}, {doc['duration_s']:g} s per run (mean ± one standard "
+                  "error):", "", *_table(head, per_seed)],
+        "steps": [f"Each step up, paired over {span} (one-sided t-test at 5 %):", "",
+                  *_table(["quantity", "step (m/s)", "mean rise", "standard error",
+                           f"t{crit}", "seeds up", "grows"], step_rows)],
+        "seed-0": [f"Seed {seeds[0]} (the figure):", "",
+                   *_table(head, seed_rows)],
+        "riding": [f"The robot (mean over {span}; its advantage over riding, ± one standard "
+                   "error, and the seeds on which it is better) against a sensor riding on "
+                   "the OI; beats: one-sided t-tests at 5 % over the seeds.", "",
+                   *_table([*head, "riding on the OI"], riding_rows)],
+    }
+
+
+def _study_multi_tables(doc: Mapping[str, Any]) -> Tables:
+    """Study 2's table: ``summary`` (discovery, role switches, tracks, separation).
+
+    Parameters
+    ----------
+    doc : the ``study.json`` of ``jet-mj study multi``.
+    """
+    sep, m = doc["separation"], doc["episode_metrics"]
+    found = " / ".join("never" if t is None else f"{t:.1f}" for t in doc["discovery_time_s"])
+    ois = " / ".join(str(j) for j in range(len(doc["discovery_time_s"])))
+    n = len(sep["violations"])
+    held = ("no violation" if sep["held"] else
+            f"{n} violation{'' if n == 1 else 's'} below {sep['separation_m']:g} m")
+    smallest = "n/a" if sep["min_separation_m"] is None else f"{sep['min_separation_m']:.3f} m"
+    rows = [
+        [f"discovery times, OIs {ois} (s)", found],
+        ["role switches", str(doc["n_role_switches"])],
+        [f"tracks confirmed for {doc['n_targets']} OIs; losses",
+         f"{m['tracks_confirmed']}; {m['track_losses']}"],
+        ["NBV solves; with >= 2 exploring robots",
+         f"{sep['nbv_solves']}; {sep['solves_with_two_or_more_exploring']}"],
+        ["smallest exploring-goal separation", f"{smallest}, {held}"],
+        ["horizon detection rate",
+         f"{_fmt(m['horizon_detect_rate'], 2)} ({m['horizon_checks']} checks)"],
+    ]
+    seed = f"seed {doc['seed']}, " if "seed" in doc else ""
+    return {"summary": [f"`{doc['params']['scenario']}`, {doc['n_robots']} robots:", "",
+                        *_table(["", f"{seed}{doc['duration_s']:g} s"], rows)]}
+
+
+STUDY_TABLES = {"covariance": _study_covariance_tables,
+                "control-authority": _study_control_authority_tables,
+                "multi": _study_multi_tables}
+"""Per study name, the function that gives its tables by name."""
+
+
+def render_study(doc: Mapping[str, Any], *, table: str | None = None) -> str:
+    """The tables and verdicts of a ``study.json``.
+
+    Parameters
+    ----------
+    doc : the ``study.json`` contents.
+    table : one of the study's tables by name (see :data:`STUDY_TABLES`); ``None``
+        gives all of them, then the verdicts.
+
+    Returns
+    -------
+    Markdown ending with the provenance line.
+
+    Raises
+    ------
+    ReportError
+        When ``table`` is not one of the study's tables.
+    """
+    maker = STUDY_TABLES.get(doc["study"])
+    tables = maker(doc) if maker is not None else {}
+    if table is not None:
+        if table not in tables:
+            raise ReportError(f"study {doc['study']}: no table {table!r} (has: "
+                              f"{', '.join(tables) or 'none'})")
+        return "\n".join([*tables[table], "", provenance_line(doc)]) + "\n"
     lines = [f"Study `{doc['study']}`" + (" (quick)" if doc.get("quick") else "") + ".", ""]
-    results = doc.get("results")
-    if doc["study"] == "covariance" and isinstance(results, Mapping):
-        rows = []
-        for p, r in results.items():
-            rows.append([p] + [_fmt(r.get(k)) for k in
-                               ("fraction_below_0.1", "fraction_below_0.27", "mean_m2")])
-        lines += _table(["p", "fraction < 0.1 m^2", "fraction < 0.27 m^2", "mean (m^2)"],
-                        rows) + [""]
+    for body in tables.values():
+        lines += [*body, ""]
     for key in ("claims", "checks"):
         if isinstance(doc.get(key), Mapping) and doc[key]:
             lines += _verdicts(key[:-1], doc[key]) + [""]
     if "passed" in doc:
-        lines += [f"All {'hold' if doc['passed'] else 'do not hold'}.", ""]
+        lines += ["All hold." if doc["passed"] else "Not all hold.", ""]
     return "\n".join([*lines, provenance_line(doc)]) + "\n"
 
 
@@ -174,7 +420,8 @@ def render_bench(doc: Mapping[str, Any]) -> str:
                       "", provenance_line(doc)]) + "\n"
 
 
-def render(paths: Sequence[str | Path], *, headline: bool = False) -> str:
+def render(paths: Sequence[str | Path], *, headline: bool = False,
+           table: str | None = None) -> str:
     """The Markdown that ``jet-mj report PATH ...`` prints.
 
     Parameters
@@ -182,6 +429,8 @@ def render(paths: Sequence[str | Path], *, headline: bool = False) -> str:
     paths : result files, each a ``summary.json``, ``calibration.json``,
         ``study.json`` or ``bench.json`` (recognised by their contents).
     headline : for a ``summary.json``, the short headline table.
+    table : for a ``study.json``, one of its tables by name (``--table NAME``;
+        :func:`render_study`).
 
     Returns
     -------
@@ -190,7 +439,8 @@ def render(paths: Sequence[str | Path], *, headline: bool = False) -> str:
     Raises
     ------
     ReportError
-        For a file that is missing, not JSON, or none of the four kinds.
+        For a file that is missing, not JSON, or none of the four kinds, and for
+        ``table`` with a file that is not a ``study.json`` or has no such table.
     """
     parts = []
     for path in paths:
@@ -199,12 +449,17 @@ def render(paths: Sequence[str | Path], *, headline: bool = False) -> str:
             kind = kind_of(doc)
         except ReportError as exc:
             raise ReportError(f"{path}: {exc}") from None
+        if table is not None and kind != "study":
+            raise ReportError(f"{path}: --table applies to a study.json only")
         if kind == "montecarlo":
             parts.append(render_montecarlo(doc, headline=headline))
         elif kind == "calibrate":
             parts.append(render_calibration(doc))
         elif kind == "study":
-            parts.append(render_study(doc))
+            try:
+                parts.append(render_study(doc, table=table))
+            except ReportError as exc:
+                raise ReportError(f"{path}: {exc}") from None
         else:
             parts.append(render_bench(doc))
     return "\n".join(parts)
@@ -213,8 +468,9 @@ def render(paths: Sequence[str | Path], *, headline: bool = False) -> str:
 def _block_output(args: str, root: Path) -> str:
     words = shlex.split(args)
     headline = "--headline" in words
-    files = [root / w for w in words if w != "--headline"]
-    return render(files, headline=headline)
+    tables = [w.removeprefix("--table=") for w in words if w.startswith("--table=")]
+    files = [root / w for w in words if not w.startswith("--")]
+    return render(files, headline=headline, table=tables[-1] if tables else None)
 
 
 def regenerate_text(text: str, root: Path) -> str:
