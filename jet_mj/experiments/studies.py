@@ -589,7 +589,7 @@ def covariance_study(params: CovarianceStudyParams | None = None, *,
                    "Nelder-Mead on (ln q, sigma) with 100,000 runs, seed 1 (independent of "
                    "the study seed); objective covariance_loss(). Result q = 0.009246, "
                    "sigma = 0.2649, committed rounded to three digits. The two means pin "
-                   "(q, sigma) only along a ridge (q 0.008-0.011 with sigma 0.30-0.24 "
+                   "(q, sigma) only along a ridge (q 0.008-0.011 with sigma 0.29-0.23 "
                    "reproduce both within the paper's own Monte Carlo error)",
         },
         "tolerances": {"fraction_abs": FRACTION_TOLERANCE, "mean_rel": MEAN_REL_TOLERANCE},
