@@ -589,7 +589,7 @@ def covariance_study(params: CovarianceStudyParams | None = None, *,
                    "Nelder-Mead on (ln q, sigma) with 100,000 runs, seed 1 (independent of "
                    "the study seed); objective covariance_loss(). Result q = 0.009246, "
                    "sigma = 0.2649, committed rounded to three digits. The two means pin "
-                   "(q, sigma) only along a ridge (q 0.008-0.011 with sigma 0.30-0.24 "
+                   "(q, sigma) only along a ridge (q 0.008-0.011 with sigma 0.29-0.23 "
                    "reproduce both within the paper's own Monte Carlo error)",
         },
         "tolerances": {"fraction_abs": FRACTION_TOLERANCE, "mean_rel": MEAN_REL_TOLERANCE},
@@ -1445,6 +1445,7 @@ def multi_study(params: MultiParams | None = None, *, quick: bool = False,
         "duration_s": duration,
         "n_robots": sc.robots.count,
         "n_targets": sc.targets.count,
+        "seed": int(sc.seed),
         "discovery_time_s": list(m.get("discovery_time_s", [])),
         "all_discovered_time_s": m.get("all_discovered_time_s"),
         "role_switches": switches,
@@ -1612,6 +1613,8 @@ def run_study(name: str, out_dir: Path, *, quick: bool = False,
     name : one of :data:`STUDIES`.
     out_dir : output folder (created).
     quick : short episodes / fewer Monte Carlo runs (tests); recorded in the JSON.
+        Without it the covariance study also reruns :func:`calibrate_noise` and
+        records its result under ``calibration.search`` (about 15 s).
     progress : ``progress(done, total)`` as episodes or Monte Carlo batches finish.
     params : study parameters (defaults: :class:`StudyParams`).
     command : the command line, for the ``provenance`` section
@@ -1641,6 +1644,12 @@ def run_study(name: str, out_dir: Path, *, quick: bool = False,
         if quick:
             cp = CovarianceStudyParams(**{**asdict(cp), "runs": params.quick_covariance_runs})
         body, samples = covariance_study(cp, progress=progress)
+        if not quick:
+            # The noise search behind the committed constants (its own seed: no study
+            # number depends on it), recorded beside them; the loss grid is left out.
+            search = calibrate_noise().to_dict()
+            search.pop("grid_loss")
+            body["calibration"]["search"] = search
 
         def draw() -> list[str]:
             return _figures_covariance(out, samples)
