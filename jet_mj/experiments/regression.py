@@ -44,7 +44,6 @@ import datetime as _dt
 import json
 import math
 import platform
-import subprocess
 import sys
 import tempfile
 from collections.abc import Callable, Sequence
@@ -55,6 +54,7 @@ from typing import Any
 import numpy as np
 
 from jet_mj.environment import numerical_environment
+from jet_mj.experiments.provenance import code_version
 
 GOLDEN_SCHEMA = 1
 SCENARIO = "paper-multi"
@@ -255,19 +255,6 @@ def run_case(case: Case, out_dir: Path, *, workers: int = 2,
 
 def golden_path(golden_dir: Path, planner: str) -> Path:
     return golden_dir / f"{planner}.json"
-
-
-def code_version() -> str:
-    """The git commit of this checkout, ``+uncommitted`` when tracked files differ."""
-    try:
-        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                              text=True, check=True, cwd=Path(__file__).parent).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
-                               capture_output=True, text=True, check=True,
-                               cwd=Path(__file__).parent).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-    return head + ("+uncommitted" if dirty else "")
 
 
 def golden_document(case: Case, values: dict[str, Any]) -> dict[str, Any]:
