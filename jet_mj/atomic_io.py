@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import secrets
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -28,6 +29,14 @@ def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> Path:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def unique_temp_path(path: str | os.PathLike[str]) -> Path:
+    """A hidden temporary name beside ``path``, unique to this process and call
+    (``.NAME.<pid>-<random>.tmp``), for writers that need a name rather than a file
+    (a recording stream, an encoder) and rename it to ``path`` when complete."""
+    path = Path(path)
+    return path.with_name(f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp")
 
 
 def write_text_atomic(path: str | os.PathLike[str], text: str) -> Path:

@@ -1,7 +1,9 @@
 """jet-mj: run, sweep and report the MuJoCo testbed for Joint Exploration and Tracking.
 
 Exit codes: 0 done, 2 bad input (one line on stderr naming the field or
-path), 1 an internal error.
+path; also an output folder another jet-mj process is writing into), 1 an
+internal error, 130 / 143 interrupted by SIGINT / SIGTERM (run, montecarlo,
+calibrate; one line on stderr).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import time
 import traceback
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -239,10 +242,21 @@ def _cmd_run(args: argparse.Namespace) -> int:
     check_planner_spec(scenario.planner.name)  # a bad spec is exit 2 before any work
     out = _writable_out(args.out or os.path.join("out", f"{_slug(scenario.name)}-seed"
                                                  f"{scenario.seed}"))
+    from jet_mj.output_folder import locked, staged
 
+    # One writer per folder; the run writes into a staging folder whose files
+    # replace the previous run's only once all of them are complete.
+    with locked(out), staged(out) as stage:
+        result, video = _run_into(args, scenario, camera, stage)
+    _report_run(out, result, video)
+    return EXIT_OK
+
+
+def _run_into(args: argparse.Namespace, scenario: Any, camera: Any, out: Path
+              ) -> tuple[Any, Any]:
+    """Run the episode with its recorders writing into ``out``; returns (result, video)."""
     from jet_mj.atomic_io import write_json_atomic, write_text_atomic
     from jet_mj.episode import run_episode, spawn_rngs
-    from jet_mj.metrics import wall_breakdown
     from jet_mj.record.trajectory import TrajectoryRecorder
     from jet_mj.scenario import dump_scenario, resolve
 
@@ -315,6 +329,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
             bar.close()
     write_text_atomic(out / "scenario.toml", dump_scenario(result.scenario))
     write_json_atomic(out / "metrics.json", result.metrics)
+    return result, video
+
+
+def _report_run(out: Path, result: Any, video: Any) -> None:
+    """The lines a finished run prints."""
+    from jet_mj.metrics import wall_breakdown
+
     m = result.metrics
     print(f"{out}/metrics.json: {m['duration_s']:.1f} sim s in {m['wall_time_s']:.1f} s "
           f"({m['realtime_factor']:.1f}x real time), controller RMSE "
@@ -326,7 +347,6 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(f"{out}/video.mp4: {info['frames']} frames {info['width']}x{info['height']} at "
               f"{info['fps']} fps, rendered at {info['render_fps']} frames/s by "
               f"{info['gl_renderer']!r}")
-    return EXIT_OK
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
@@ -376,15 +396,17 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
     planners = args.planners or [load_scenario(args.scenario, overrides).planner.name]
     out = _writable_out(args.out)
     bar = _RunBar("montecarlo", args.quiet)
+    from jet_mj.output_folder import locked
 
-    try:
-        summary = run_montecarlo(args.scenario, runs=args.runs, planners=planners, out_dir=out,
-                                 root_seed=args.seed, workers=args.workers,
-                                 backend=args.backend, ray_address=args.ray_address,
-                                 overrides=overrides, progress=bar.update,
-                                 command=getattr(args, "command_line", None))
-    finally:
-        bar.close()
+    with locked(out):  # one sweep per folder at a time
+        try:
+            summary = run_montecarlo(args.scenario, runs=args.runs, planners=planners, out_dir=out,
+                                     root_seed=args.seed, workers=args.workers,
+                                     backend=args.backend, ray_address=args.ray_address,
+                                     overrides=overrides, progress=bar.update,
+                                     command=getattr(args, "command_line", None))
+        finally:
+            bar.close()
     for planner, row in summary["planners"].items():
         rate = row["horizon_detect_rate"]
         print(f"{planner:20s} runs {row['runs']:4d}  horizon detect "
@@ -402,15 +424,18 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         overrides.append(f"duration_s={args.duration}")
     out = _writable_out(args.out)
     bar = _RunBar("calibrate", args.quiet)
+    from jet_mj.output_folder import locked
 
-    try:
-        report = run_calibration(args.scenario, levels=args.levels, runs=args.runs,
-                                 out_dir=out, root_seed=args.seed, workers=args.workers,
-                                 backend=args.backend, ray_address=args.ray_address,
-                                 planner=args.planner, overrides=overrides,
-                                 progress=bar.update, command=getattr(args, "command_line", None))
-    finally:
-        bar.close()
+    with locked(out):  # one calibration per folder at a time
+        try:
+            report = run_calibration(args.scenario, levels=args.levels, runs=args.runs,
+                                     out_dir=out, root_seed=args.seed, workers=args.workers,
+                                     backend=args.backend, ray_address=args.ray_address,
+                                     planner=args.planner, overrides=overrides,
+                                     progress=bar.update,
+                                     command=getattr(args, "command_line", None))
+        finally:
+            bar.close()
     print(format_table(report))
     print(f"{out}/calibration.json")
     print(f"{out}/calibration.png")
@@ -478,29 +503,54 @@ COMMANDS = {"scenarios": _cmd_scenarios, "run": _cmd_run, "montecarlo": _cmd_mon
             "validate-physics": _cmd_validate_physics, "plot": _cmd_plot}
 
 
+#: The commands that end on SIGINT and SIGTERM with exit 130 and 143
+#: (:mod:`jet_mj.interrupts`); the others keep Python's default handling.
+INTERRUPTIBLE = ("run", "montecarlo", "calibrate")
+
+
+def _interrupted(exc: BaseException) -> int:
+    from jet_mj import interrupts
+
+    stop = interrupts.as_interrupt(exc) or interrupts.Interrupted(2)
+    print(f"jet-mj: interrupted by {stop.signal_name}; finished work is kept, nothing "
+          f"half-written", file=sys.stderr)
+    return stop.exit_code
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``jet-mj`` console script; returns the exit code."""
+    from jet_mj import interrupts
+    from jet_mj.output_folder import FolderLocked
     from jet_mj.scenario import ScenarioError
 
+    restore = None
     try:
         args = build_parser().parse_args(argv)
+        if args.command in INTERRUPTIBLE:
+            restore = interrupts.install()
         from jet_mj.experiments.provenance import command_line
 
         args.command_line = command_line(argv)
         return COMMANDS[args.command](args)
-    except (BadInput, ScenarioError) as exc:
+    except (BadInput, ScenarioError, FolderLocked) as exc:
+        if interrupts.received() is not None:
+            return _interrupted(exc)
         print(f"jet-mj: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        print("jet-mj: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        return _interrupted(exc)
     except Exception as exc:  # an internal error: say so, keep the trace for a bug report
+        if interrupts.received() is not None:  # a library's error made of the signal
+            return _interrupted(exc)
         print(f"jet-mj: internal error: {type(exc).__name__}: {exc}", file=sys.stderr)
         if os.environ.get("JET_MJ_TRACEBACK"):
             traceback.print_exc()
         else:
             print("jet-mj: set JET_MJ_TRACEBACK=1 to see the traceback", file=sys.stderr)
         return EXIT_INTERNAL
+    finally:
+        if restore is not None:
+            restore()
 
 
 if __name__ == "__main__":

@@ -1,9 +1,9 @@
 """A Monte Carlo sweep killed halfway resumes to the summary of an uninterrupted one.
 
 The sweep (paper-multi, JET, 3 s runs, 4 runs, one worker) runs in a child
-process; once two runs are on disk it is sent SIGTERM or SIGKILL, while the
-third is in flight. Running the same command again must reuse the finished
-runs, redo the rest and write a ``summary.json`` equal to the uninterrupted
+process; once two runs are on disk it is sent SIGTERM (it ends with exit
+143) or SIGKILL, while the third is in flight. Running the same command again
+must reuse the finished runs, redo the rest and write a ``summary.json`` equal to the uninterrupted
 sweep's, except for its two timing fields
 (:data:`jet_mj.experiments.montecarlo.SUMMARY_TIMING_FIELDS`) and the
 ``resume`` section, which says what was reused. Also: the output files are
@@ -68,7 +68,8 @@ def test_killed_sweep_resumes_to_the_same_summary(sig: signal.Signals, reference
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    assert proc.returncode == -sig  # killed, not finished
+    # SIGTERM is handled (exit 143, jet_mj.interrupts); SIGKILL cannot be.
+    assert proc.returncode == (143 if sig == signal.SIGTERM else -sig)  # not finished
     on_disk = read_runs(out / "runs.jsonl")
     assert on_disk.damaged == () and RUNS // 2 <= len(on_disk.done) < RUNS
     assert not (out / "summary.json").exists()  # written only at the end

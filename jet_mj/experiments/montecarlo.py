@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from jet_mj import interrupts
 from jet_mj.atomic_io import write_json_atomic
 from jet_mj.experiments.comparison import write_comparison
 from jet_mj.planning.registry import check_planner_spec
@@ -96,6 +97,9 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
     except ScenarioError:
         raise
     except Exception as exc:  # counted in the summary, never lost
+        interrupted = interrupts.as_interrupt(exc) if interrupts.received() else None
+        if interrupted is not None:  # a library's error made of a Ctrl-C is the Ctrl-C
+            raise interrupted from None
         return {**base, "status": "error", "error": f"{type(exc).__name__}: {exc}"}
     return {**base, "status": "ok", "metrics": result.metrics}
 
@@ -248,10 +252,18 @@ def read_runs(path: Path) -> ResumeState:
 
 
 def _append_line(path: Path, row: dict[str, Any]) -> None:
-    with path.open("a", encoding="utf-8") as fh:
+    with interrupts.deferred(), path.open("a", encoding="utf-8") as fh:  # a whole line
         fh.write(json.dumps(row, sort_keys=True, allow_nan=False) + "\n")
         fh.flush()
         os.fsync(fh.fileno())
+
+
+def _stop_pool(pool: ProcessPoolExecutor) -> None:
+    """End ``pool`` now: cancel what has not started and kill the workers (their
+    episodes write nothing; the finished runs are in ``runs.jsonl`` already)."""
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        proc.kill()
+    pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _rewrite_without_damage(path: Path, state: ResumeState) -> None:
@@ -508,13 +520,23 @@ def run_montecarlo(scenario: str, *, runs: int, planners: Sequence[str], out_dir
                     progress(finished, total)
         else:
             # spawn: no MuJoCo or GL state is inherited through fork.
-            with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+            # The workers ignore SIGINT and SIGTERM: on either, this process stops them.
+            pool = ProcessPoolExecutor(workers, mp_context=get_context("spawn"),
+                                       initializer=interrupts.ignore)
+            try:
                 futures = [pool.submit(run_one, s) for s in todo]
                 for fut in as_completed(futures):
                     _append_line(runs_path, fut.result())
                     finished += 1
                     if progress is not None:
                         progress(finished, total)
+            except BaseException as exc:
+                _stop_pool(pool)
+                interrupted = interrupts.as_interrupt(exc) if interrupts.received() else None
+                if interrupted is not None and interrupted is not exc:
+                    raise interrupted from None  # a pool broken by the same signal
+                raise
+            pool.shutdown()
     final = read_runs(runs_path)
     wanted = {s.key for s in specs}
     rows = [row for key, row in sorted(final.done.items()) if key in wanted]

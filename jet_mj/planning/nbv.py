@@ -79,6 +79,7 @@ from types import MappingProxyType
 import casadi as ca
 import numpy as np
 
+from jet_mj import interrupts
 from jet_mj.gaussians import GaussianMixture, det, inv
 from jet_mj.planning.assignment import (
     AssignmentResult,
@@ -1012,7 +1013,9 @@ class NBVSolver:
                 tried.append(x0)
                 n_run += 1
                 try:
-                    sol = nlp.solver(x0=x0, p=pvec, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+                    # A signal during the solve is raised here, never counted as a failure.
+                    with interrupts.solving():
+                        sol = nlp.solver(x0=x0, p=pvec, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
                     stats = nlp.solver.stats()
                 except RuntimeError as err:  # a solver crash is a value too
                     status_run = f"exception: {err}"

@@ -238,6 +238,7 @@ import casadi as ca
 import numpy as np
 
 from controllers import DiffDriveLimits, Reference, wrap_angle
+from jet_mj import interrupts
 from jet_mj.codegen import compile_functions, settings
 from jet_mj.gaussians import GaussianMixture, det, inv
 from jet_mj.planning.build_cache import BuildCache, array_key
@@ -997,8 +998,11 @@ class PathOptimizer:
                     attempt = (self._solver_cold, ca.DM(inert), straight, 0.0, 0.0)
                 solver, par_try, x0, lam_x, lam_g = attempt
                 try:
-                    out = solver(x0=np.clip(x0, lbx, ubx), p=par_try, lbx=lbx_dm, ubx=ubx_dm,
-                                 lbg=self._lbg_dm, ubg=self._ubg_dm, lam_x0=lam_x, lam_g0=lam_g)
+                    # A signal during the solve is raised here, never counted as a failure.
+                    with interrupts.solving():
+                        out = solver(x0=np.clip(x0, lbx, ubx), p=par_try, lbx=lbx_dm,
+                                     ubx=ubx_dm, lbg=self._lbg_dm, ubg=self._ubg_dm,
+                                     lam_x0=lam_x, lam_g0=lam_g)
                     st = solver.stats()
                     iters += int(st.get("iter_count", 0))
                     status = str(st.get("return_status", "unknown"))

@@ -24,7 +24,6 @@ derivative functions come from the on-disk cache).
 
 from __future__ import annotations
 
-import signal
 import socket
 import subprocess
 import sys
@@ -35,6 +34,7 @@ from multiprocessing.connection import Connection
 from typing import Any
 
 from controllers import DiffDriveLimits
+from jet_mj import interrupts
 from jet_mj.planning.path import PathOptimizer, PathParams, PathSolution, PathStats
 from jet_mj.sensing.detector import DetectionModel
 
@@ -46,26 +46,39 @@ class PathWorkerError(RuntimeError):
 def _serve(conn: Connection) -> None:
     """A worker: one optimiser per robot it owns; solve what each message asks.
 
-    Ctrl-C reaches the whole process group; the planner's process decides, and
-    a worker ends when told to or when its socket closes (the planner died).
+    A worker runs in a process group of its own and ignores SIGINT and SIGTERM: the
+    planner's process decides (:mod:`jet_mj.interrupts`), and a worker ends
+    when told to or when its socket closes (the planner ended or died).
     """
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    interrupts.ignore()
     try:
         params, limits, detector, robots = conn.recv()
         optimisers = {i: PathOptimizer(params, limits, detector) for i in robots}
     except BaseException:
-        conn.send(("error", traceback.format_exc()))
+        _send(conn, ("error", traceback.format_exc()))
         return
-    conn.send(("ready", None))
+    if not _send(conn, ("ready", None)):
+        return
     while (requests := _next(conn)) is not None:
         try:
             out = {i: (optimisers[i].solve(**kwargs), optimisers[i].stats)
                    for i, kwargs in requests.items()}
         except BaseException:  # sent back, raised in the planner's process
-            conn.send(("error", traceback.format_exc()))
+            if not _send(conn, ("error", traceback.format_exc())):
+                break
             continue
-        conn.send(("ok", out))
+        if not _send(conn, ("ok", out)):
+            break  # the planner stopped listening (it was interrupted or ended)
     conn.close()
+
+
+def _send(conn: Connection, message: Any) -> bool:
+    """Send ``message``; False when the planner's end is closed."""
+    try:
+        conn.send(message)
+    except (OSError, ValueError):
+        return False
+    return True
 
 
 def _next(conn: Connection) -> Any:
@@ -81,14 +94,13 @@ def _shutdown(conns: list[Connection], procs: list[subprocess.Popen]) -> None:
             conn.send(None)
         except (OSError, ValueError):
             pass
+        conn.close()  # a worker still solving sees the closed socket when it answers
     for proc in procs:
         try:
             proc.wait(timeout=5.0)
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
-    for conn in conns:
-        conn.close()
 
 
 class PathSolverPool:
@@ -124,7 +136,7 @@ class PathSolverPool:
             fd = theirs.fileno()
             procs.append(subprocess.Popen(
                 [sys.executable, "-m", "jet_mj.planning.path_pool", str(fd)],
-                pass_fds=(fd,), stdin=subprocess.DEVNULL))
+                pass_fds=(fd,), stdin=subprocess.DEVNULL, start_new_session=True))
             theirs.close()
             self._conns.append(Connection(ours.detach()))
             robots = tuple(i for i in range(n_robots) if self._owner[i] == w)
@@ -137,9 +149,11 @@ class PathSolverPool:
             kind, payload = conn.recv()
         except (EOFError, OSError) as exc:
             self.close()
+            interrupts.check()  # a worker killed by the same signal is that signal
             raise PathWorkerError(f"a path worker died ({type(exc).__name__})") from None
         if kind == "error":
             self.close()  # the other workers' answers to this step are not collected
+            interrupts.check()
             raise PathWorkerError(f"a path worker raised:\n{payload}")
         return payload
 

@@ -75,6 +75,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from jet_mj.atomic_io import unique_temp_path
 from jet_mj.record import (
     DETECTION_COLOUR,
     OBSTACLE_COLOUR,
@@ -227,7 +228,7 @@ class RerunRecorder:
                  params: RerunParams | None = None, *, scenario_toml: str | None = None) -> None:
         self.params = params or RerunParams()
         self._path = Path(path)
-        self._tmp = self._path.with_name(f".{self._path.name}.tmp")
+        self._tmp = unique_temp_path(self._path)  # never another process's
         self._scenario = scenario
         self._n = scenario.robots.count
         self._dt = scenario.planner.dt_s

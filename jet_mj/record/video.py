@@ -58,7 +58,7 @@ choose_gl_backend()  # a renderer: before MuJoCo is imported (it reads MUJOCO_GL
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from jet_mj.atomic_io import write_json_atomic  # noqa: E402
+from jet_mj.atomic_io import unique_temp_path, write_json_atomic  # noqa: E402
 from jet_mj.record import (  # noqa: E402
     DETECTION_COLOUR,
     HEAT_LUT,
@@ -430,7 +430,7 @@ class VideoRecorder:
                  announce: bool = True) -> None:
         self.params = p = params or VideoParams()
         self._path = Path(path)
-        self._tmp = self._path.with_name(f".{self._path.name}.tmp")
+        self._tmp = unique_temp_path(self._path)  # never another process's
         self._info_path = Path(info_path) if info_path else self._path.with_suffix(".json")
         self._scenario = scenario
         self._on_frame = on_frame
