@@ -11,6 +11,8 @@
   exits 2 naming the folder; the folder holds one run's files.
 * A parallel sweep sent SIGINT keeps its finished runs and resumes to the
   summary of an uninterrupted sweep.
+* The staging folder replaces a whole run, a failed run changes nothing, and
+  a killed run's staging folder goes with the next run.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ import pytest
 
 from jet_mj import interrupts
 from jet_mj.experiments.montecarlo import read_runs, summary_without_timings
-from jet_mj.output_folder import LOCK_NAME, STAGING_PREFIX, locked
+from jet_mj.output_folder import LOCK_NAME, STAGING_PREFIX, locked, staged
 from jet_mj.scenario import load_scenario
 
 CLI = [sys.executable, "-m", "jet_mj.cli"]
@@ -271,3 +273,54 @@ def test_sigint_to_a_parallel_sweep_keeps_its_runs_and_resumes(tmp_path: Path) -
     assert summary["resume"]["reused_runs"] == len(on_disk.done)
     assert summary_without_timings(summary) == summary_without_timings(expected)
     assert not _leftovers(out)
+
+
+def _write_run(folder: Path, tag: str, names: tuple[str, ...]) -> None:
+    for name in names:
+        (folder / name).write_text(tag)
+
+
+def test_staging_replaces_the_whole_previous_run(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    with locked(out), staged(out) as stage:
+        _write_run(stage, "old", ("metrics.json", "recording.rrd", "trajectory.npz"))
+    (out / "notes.txt").write_text("mine")  # not a run's file: it stays
+    with locked(out), staged(out) as stage:
+        _write_run(stage, "new", ("metrics.json", "trajectory.npz"))
+    assert {p.name: p.read_text() for p in out.iterdir() if p.name != LOCK_NAME} == {
+        "metrics.json": "new", "trajectory.npz": "new", "notes.txt": "mine"}
+
+
+def test_a_failed_run_leaves_the_previous_files_and_no_staging(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    with locked(out), staged(out) as stage:
+        _write_run(stage, "old", ("metrics.json", "recording.rrd"))
+    before = _tree(out)
+    with pytest.raises(RuntimeError), locked(out), staged(out) as stage:
+        _write_run(stage, "new", ("metrics.json",))
+        raise RuntimeError("the run failed")
+    assert _tree(out) == before and not _leftovers(out)
+
+
+def test_a_killed_run_s_staging_folder_goes_with_the_next_run(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    stale = out / f"{STAGING_PREFIX}999999-x"  # what a SIGKILLed run leaves
+    stale.mkdir(parents=True)
+    (stale / "metrics.json").write_text("half")
+    with locked(out), staged(out) as stage:
+        _write_run(stage, "new", ("metrics.json",))
+    assert not _leftovers(out) and (out / "metrics.json").read_text() == "new"
+
+
+def test_the_lock_is_per_folder_and_ends_with_the_holder(tmp_path: Path) -> None:
+    with locked(tmp_path / "a"):
+        with locked(tmp_path / "b"):
+            pass
+        holder = subprocess.run([sys.executable, "-c", (
+            "import sys; from jet_mj.output_folder import locked, FolderLocked\n"
+            "try:\n    locked(sys.argv[1]).__enter__()\nexcept FolderLocked as e:\n"
+            "    print(e); sys.exit(2)\n"), str(tmp_path / "a")],
+            capture_output=True, text=True, timeout=60)
+        assert holder.returncode == 2 and str(tmp_path / "a") in holder.stdout
+    with locked(tmp_path / "a"):  # free again
+        pass
