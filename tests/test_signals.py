@@ -10,7 +10,8 @@
 * Two runs on one folder: one completes (its recording verifies), the other
   exits 2 naming the folder; the folder holds one run's files.
 * A parallel sweep sent SIGINT keeps its finished runs and resumes to the
-  summary of an uninterrupted sweep.
+  summary of an uninterrupted sweep; a calibration sent SIGTERM exits 143
+  and resumes.
 * The staging folder replaces a whole run, a failed run changes nothing, and
   a killed run's staging folder goes with the next run.
 """
@@ -324,3 +325,23 @@ def test_the_lock_is_per_folder_and_ends_with_the_holder(tmp_path: Path) -> None
         assert holder.returncode == 2 and str(tmp_path / "a") in holder.stdout
     with locked(tmp_path / "a"):  # free again
         pass
+
+
+@pytest.mark.slow
+def test_sigterm_to_a_calibration_exits_143_and_it_resumes(tmp_path: Path) -> None:
+    out = tmp_path / "cal"
+    args = [*CLI, "calibrate", "paper-multi", "--levels", "0.5", "0.8", "--runs", "2",
+            "--duration", "2", "--quiet", "--out", str(out)]
+    proc = _start(*args)
+    _wait_for(lambda: any(p.stat().st_size for p in out.glob("level-*/runs.jsonl")), proc,
+              "a run")
+    proc.send_signal(signal.SIGTERM)
+    code, _, err = _finish(proc, timeout=60)
+    assert code == 143, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "SIGTERM" in lines[0], err
+    assert not _leftovers(out) and not (out / "calibration.json").exists()
+    code, _, err = _finish(_start(*args), timeout=900)
+    assert code == 0, err
+    report = json.loads((out / "calibration.json").read_text())
+    assert report and not _leftovers(out)
