@@ -2,7 +2,8 @@
 
 * A signal inside an IPOPT solve lets the solve finish and is raised after it
   (:func:`jet_mj.interrupts.solving`): CasADi never sees it, so it never becomes
-  a solver failure that changes the run's results.
+  a solver failure that changes the run's results; in an episode, the
+  traceback runs through JET's solve.
 * ``jet-mj run`` sent SIGINT at seeded random times exits 130 with one line on
   stderr, and the folder keeps the previous run's complete files, byte for
   byte; a run that finished first has the uninterrupted run's digest.
@@ -345,3 +346,34 @@ def test_sigterm_to_a_calibration_exits_143_and_it_resumes(tmp_path: Path) -> No
     assert code == 0, err
     report = json.loads((out / "calibration.json").read_text())
     assert report and not _leftovers(out)
+
+
+@pytest.mark.slow
+def test_an_interrupt_in_a_planner_solve_is_raised_where_the_solve_returns() -> None:
+    """In process, so the traceback shows where: JET's NBV or path solve, not a failure."""
+    import traceback
+
+    from jet_mj.episode import run_episode
+
+    scenario = load_scenario("paper-multi", ["duration_s=20"])
+    rng = random.Random(5)
+    places = []
+    for _ in range(6):
+        restore = interrupts.install()
+        timer = threading.Timer(rng.uniform(1.0, 4.0), os.kill, (os.getpid(), signal.SIGINT))
+        try:
+            timer.start()
+            with pytest.raises(interrupts.Interrupted) as caught:
+                run_episode(scenario)
+        finally:
+            timer.cancel()
+            restore()
+        frames = [(Path(f.filename).name, f.name) for f in
+                  traceback.extract_tb(caught.value.__traceback__)]
+        places.append(frames)
+        if ("interrupts.py", "solving") in frames:
+            solver = [name for name, _ in frames if name in ("nbv.py", "path.py")]
+            assert solver, frames  # raised by the block around a planner's solve
+            break
+    else:
+        pytest.fail(f"no interrupt landed in a solve: {[p[-2:] for p in places]}")
