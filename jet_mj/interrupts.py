@@ -13,10 +13,11 @@ Two kinds of block hold the exception back:
   returns a failure status (``NonIpopt_Exception_Thrown``) after printing a
   warning: the interrupt would become a solver failure and the run would go
   on with other results. Inside :func:`solving` the handler only records the
-  signal, the solve runs to its end (milliseconds) and :class:`Interrupted`
-  is raised when the block ends, before anyone sees the solution. Where
-  :func:`install` was not called (a library caller with Python's default
-  SIGINT handler), :func:`solving` records SIGINT for the block all the same.
+  signal, the solve runs to its end (tens of milliseconds in JET) and
+  :class:`Interrupted` is raised when the block ends, before anyone sees
+  the solution. Where :func:`install` was not called (a library caller with
+  Python's default SIGINT handler), :func:`solving` records SIGINT for the
+  block all the same and raises it at the block's end.
 * :func:`deferred` wraps the few steps that must not stop half way, such as
   moving a finished run's files into place; :class:`Interrupted` is raised at
   its end.
