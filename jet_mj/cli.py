@@ -134,7 +134,10 @@ def build_parser() -> argparse.ArgumentParser:
     mc.add_argument("--duration", type=_positive_float, help="simulated seconds per run")
     mc.add_argument("--set", dest="overrides", action="append", default=[],
                     metavar="KEY=VALUE", help="override a scenario field in every run")
-    mc.add_argument("--out", required=True, help="output folder (resumed if it holds runs)")
+    mc.add_argument("--out", required=True, help="output folder (resumed if it holds runs "
+                    "of the same sweep: DIR/manifest.json)")
+    mc.add_argument("--force-new", action="store_true",
+                    help="move a sweep already in --out to DIR/previous-<n>/ and start afresh")
     mc.add_argument("--quiet", action="store_true", help="no progress bar")
 
     cal = sub.add_parser("calibrate", help="nominal 1 - alpha against the empirical horizon "
@@ -153,7 +156,11 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument("--duration", type=_positive_float, help="simulated seconds per run")
     cal.add_argument("--set", dest="overrides", action="append", default=[],
                      metavar="KEY=VALUE", help="override a scenario field in every run")
-    cal.add_argument("--out", required=True, help="output folder (resumed if it holds runs)")
+    cal.add_argument("--out", required=True, help="output folder (resumed if it holds runs "
+                     "of the same calibration)")
+    cal.add_argument("--force-new", action="store_true",
+                     help="move a calibration already in --out to DIR/previous-<n>/ and start "
+                          "afresh")
     cal.add_argument("--quiet", action="store_true", help="no progress bar")
 
     study = sub.add_parser("study", help="one of the paper's studies -> DIR/study.json + figures")
@@ -382,7 +389,8 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
                                  root_seed=args.seed, workers=args.workers,
                                  backend=args.backend, ray_address=args.ray_address,
                                  overrides=overrides, progress=bar.update,
-                                 command=getattr(args, "command_line", None))
+                                 command=getattr(args, "command_line", None),
+                                 force_new=args.force_new)
     finally:
         bar.close()
     for planner, row in summary["planners"].items():
@@ -408,7 +416,8 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
                                  out_dir=out, root_seed=args.seed, workers=args.workers,
                                  backend=args.backend, ray_address=args.ray_address,
                                  planner=args.planner, overrides=overrides,
-                                 progress=bar.update, command=getattr(args, "command_line", None))
+                                 progress=bar.update, command=getattr(args, "command_line", None),
+                                 force_new=args.force_new)
     finally:
         bar.close()
     print(format_table(report))

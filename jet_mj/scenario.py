@@ -940,6 +940,37 @@ def to_dict(scenario: Scenario) -> dict[str, Any]:
     return dataclasses.asdict(scenario)
 
 
+def scenario_difference(old: Scenario, new: Scenario) -> str | None:
+    """The first field in which two scenarios differ, as ``path old, not new``, or None.
+
+    Examples
+    --------
+    >>> scenario_difference(Scenario(duration_s=1.0), Scenario(duration_s=3.0))
+    'duration_s 1.0, not 3.0'
+    """
+    def flat(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for k, v in d.items():
+            where = f"{prefix}{k}"
+            out.update(flat(v, where + ".") if isinstance(v, Mapping) else {where: v})
+        return out
+
+    a, b = flat(to_dict(old)), flat(to_dict(new))
+    for key in [*a, *(k for k in b if k not in a)]:
+        if a.get(key) != b.get(key):
+            return f"{key} {a.get(key)!r}, not {b.get(key)!r}"
+    return None
+
+
+def scenario_from_toml(text: str, where: str) -> Scenario:
+    """A scenario from TOML text (a stored snapshot); errors name ``where``."""
+    try:
+        table = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{where}: TOML syntax error: {exc}") from None
+    return scenario_from_dict(table)
+
+
 def dump_scenario(scenario: Scenario) -> str:
     """TOML text for ``scenario``; :func:`scenario_from_dict` of it gives it back."""
     lines = [f"# jet-mj scenario (schema {SCHEMA_VERSION})"]

@@ -75,6 +75,23 @@ DAMAGE = [
     ("no metrics", lambda s: _mutate_metrics(s, lambda r: r.pop("metrics")),
      "without a metrics object"),
     ("array", lambda s: "[" + s + "]", "not an object"),
+    ("negative count", lambda s: _mutate_metrics(s, lambda r: r["metrics"].update(
+        horizon_checks=-3)), "metrics.horizon_checks = -3 is not a non-negative integer"),
+    ("rate above 1", lambda s: _mutate_metrics(s, lambda r: r["metrics"].update(
+        horizon_detect_rate=5.0)), "metrics.horizon_detect_rate = 5.0 is not a rate in [0, 1]"),
+    ("negative time", lambda s: _mutate_metrics(s, lambda r: r["metrics"].update(
+        cov_norm_mean_m2=-1.0)), "metrics.cov_norm_mean_m2 = -1.0 is not a non-negative"),
+    ("fractional count", lambda s: _mutate_metrics(s, lambda r: r["metrics"].update(
+        detections=2.5)), "metrics.detections = 2.5 is not a non-negative integer"),
+    ("more failures than solves", lambda s: _mutate_metrics(s, lambda r: r["metrics"].update(
+        solver_failures=r["metrics"]["solver_solves"] + 1)), "exceeds metrics.solver_solves"),
+    ("unknown metric", lambda s: _mutate_metrics(s, lambda r: r["metrics"].update(bogus=1)),
+     "metrics.bogus is not a metric"),
+    ("negative seed", lambda s: _mutate_metrics(s, lambda r: r.update(seed=-1)),
+     "is not a child seed"),
+    ("deeply nested", lambda s: s[:-1] + ', "x": ' + "[" * 100_000 + "]" * 100_000 + "}",
+     "nested"),
+    ("nested", lambda s: s[:-1] + ', "x": ' + "[" * 40 + "]" * 40 + "}", "nested deeper"),
 ]
 
 
@@ -89,6 +106,27 @@ def test_each_kind_of_damaged_line_is_found_with_its_reason(
     assert state.damaged == (2,)
     assert needle in state.reasons[2], state.reasons
     assert len(state.done) == RUNS - 1
+
+
+def test_damaged_lines_are_kept_as_their_original_bytes(
+        clean_sweep: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A line that is not UTF-8 and one nested past any recursion limit are damaged lines
+    (exit 0, the runs done again), and runs.jsonl.damaged holds their exact bytes."""
+    out = _copy(clean_sweep, tmp_path / "mc")
+    raw = (out / "runs.jsonl").read_bytes().split(b"\n")
+    raw[0] = raw[0][:30] + b"\xff\xfe\x80" + raw[0][30:]
+    raw[2] = b'{"a": ' + b"[" * 200_000 + b"]" * 200_000 + b"}"
+    (out / "runs.jsonl").write_bytes(b"\n".join(raw))
+    state = read_runs(out / "runs.jsonl")
+    assert state.damaged == (1, 3) and "not UTF-8" in state.reasons[1]
+    assert "nested" in state.reasons[3]
+    assert main(["montecarlo", "paper-multi", "--runs", str(RUNS), "--planner", "placeholder",
+                 "--duration", "0.5", "--out", str(out), "--quiet"]) == 0
+    assert "damaged lines [1, 3]" in capsys.readouterr().err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["resume"] == {"reused_runs": RUNS - 2, "damaged_lines": [1, 3]}
+    assert (out / "runs.jsonl.damaged").read_bytes() == raw[0] + b"\n" + raw[2] + b"\n"
+    assert read_runs(out / "runs.jsonl").damaged == ()
 
 
 def test_a_repeated_run_line_is_reported_and_the_first_kept(clean_sweep: Path,

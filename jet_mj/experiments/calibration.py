@@ -3,8 +3,12 @@
 For each nominal level ``L`` the closed loop runs in physics with
 ``planner.alpha = 1 - L`` through the Monte Carlo machinery
 (:func:`jet_mj.experiments.montecarlo.run_montecarlo`), one sweep per level in
-``DIR/level-<L>/`` (its own ``runs.jsonl`` and ``summary.json``, resumable).
-Every level uses the same child seeds, so the levels are paired.
+``DIR/level-<L>/`` (its own ``manifest.json``, ``runs.jsonl`` and
+``summary.json``, resumable). ``<L>`` is the level exactly as Python writes the
+float (``repr``): ``level-0.5`` and ``level-0.5000001`` are two folders. Levels
+closer than 1e-12 run with the same ``alpha`` (:func:`alpha_for`) and are
+refused as one level given twice. Every level uses the same child seeds, so
+the levels are paired.
 
 The empirical level is the *pooled* horizon detection rate: the detections
 at the horizon checks of every run, divided by the number of checks
@@ -20,8 +24,10 @@ the plot (nominal against empirical, the diagonal, the Wilson bars).
 The scenario (with the overrides, before the per-level alpha) is written
 once to ``DIR/scenario.toml`` and every level runs from that file, so a
 bundled scenario edited while a long calibration runs cannot mix two
-scenarios in one result; resuming with a scenario that has changed since is
-refused.
+scenarios in one result. A resume is checked before anything runs: another
+scenario, duration, root seed or planner is refused with one line naming the
+field, as for a sweep (each level's manifest); ``--force-new`` moves the
+earlier calibration to ``DIR/previous-<n>/`` and starts afresh.
 """
 
 from __future__ import annotations
@@ -33,14 +39,18 @@ from typing import Any
 
 from jet_mj.atomic_io import write_json_atomic
 from jet_mj.experiments.montecarlo import (
+    MAX_RUNS,
     RUNS_FILE,
+    check_manifest,
     hybrid_split,
+    move_aside,
     read_runs,
     run_montecarlo,
+    sweep_manifest,
     wilson_interval,
 )
 from jet_mj.planning.registry import check_planner_spec
-from jet_mj.scenario import ScenarioError, load_scenario
+from jet_mj.scenario import ScenarioError, load_scenario, scenario_difference
 
 CALIBRATION_FILE = "calibration.json"
 CALIBRATION_PLOT = "calibration.png"
@@ -49,8 +59,15 @@ DEFAULT_LEVELS = (0.5, 0.65, 0.8, 0.9)
 
 
 def level_dir_name(level: float) -> str:
-    """``level-0.65``: the sub-folder of one nominal level."""
-    return f"level-{level:g}"
+    """``level-0.65``: the sub-folder of one nominal level, named by its exact ``repr``
+    (``level-0.5000001`` is not ``level-0.5``)."""
+    return f"level-{float(level)!r}"
+
+
+def _calibration_entries(out_dir: Path) -> list[str]:
+    """The names in ``out_dir`` that belong to a calibration (moved by ``--force-new``)."""
+    fixed = [CALIBRATION_FILE, CALIBRATION_PLOT, SCENARIO_SNAPSHOT]
+    return fixed + sorted(p.name for p in out_dir.glob("level-*") if p.is_dir())
 
 
 def alpha_for(level: float) -> float:
@@ -68,7 +85,8 @@ def check_levels(levels: Sequence[float]) -> list[float]:
             raise ScenarioError(f"--levels {level}: each level must lie in the open interval "
                                 "(0, 1)")
         if any(abs(level - seen) < 1e-12 for seen in out):
-            raise ScenarioError(f"--levels {level}: given twice")
+            raise ScenarioError(f"--levels {level!r}: given twice (levels closer than 1e-12 "
+                                "run with the same alpha)")
         out.append(float(level))
     return sorted(out)
 
@@ -182,7 +200,7 @@ def run_calibration(scenario: str, *, levels: Sequence[float], runs: int, out_di
                     ray_address: str | None = None, planner: str | None = None,
                     overrides: Sequence[str] = (),
                     progress: Callable[[int, int], None] | None = None,
-                    command: str | None = None) -> dict[str, Any]:
+                    command: str | None = None, force_new: bool = False) -> dict[str, Any]:
     """Run (or resume) one Monte Carlo sweep per level; write the JSON and the plot.
 
     Parameters
@@ -196,6 +214,8 @@ def run_calibration(scenario: str, *, levels: Sequence[float], runs: int, out_di
     overrides : scenario overrides for every run (``planner.alpha`` is set per level).
     progress : called with (finished, total) over all levels.
     command : the command line, for the report's ``provenance`` section.
+    force_new : move a calibration already in ``out_dir`` to ``out_dir/previous-<n>/``
+        and start afresh, instead of resuming it.
 
     Returns
     -------
@@ -207,6 +227,8 @@ def run_calibration(scenario: str, *, levels: Sequence[float], runs: int, out_di
     levels = check_levels(levels)
     if runs < 1:
         raise ScenarioError(f"--runs {runs}: must be at least 1")
+    if runs > MAX_RUNS:
+        raise ScenarioError(f"--runs {runs}: at most {MAX_RUNS} runs per level")
     if any(o.split("=", 1)[0].strip() == "planner.alpha" for o in overrides):
         raise ScenarioError("--set planner.alpha: calibrate sets it from --levels")
     from jet_mj.atomic_io import write_text_atomic
@@ -219,15 +241,26 @@ def run_calibration(scenario: str, *, levels: Sequence[float], runs: int, out_di
                                  f'planner.name="{name}"'])
     check_planner_spec(name)
     out_dir.mkdir(parents=True, exist_ok=True)
+    if force_new:
+        move_aside(out_dir, _calibration_entries(out_dir))
     snapshot = out_dir / SCENARIO_SNAPSHOT
     text = dump_scenario(base)
     # Compared as scenarios, not as text: a field added to the schema since (at
     # its default) is the same scenario.
-    if snapshot.exists() and load_scenario(str(snapshot)) != base:
-        raise ScenarioError(f"{snapshot}: {scenario!r} with these options differs from the "
-                            "scenario this calibration started with; use another --out")
-    if not snapshot.exists():
+    if snapshot.exists():
+        diff = scenario_difference(load_scenario(str(snapshot)), base)
+        if diff is not None:
+            raise ScenarioError(f"--out {out_dir} holds a calibration ({snapshot.name}) with "
+                                f"{diff}; use --force-new to start afresh (the old one moves "
+                                f"to {out_dir}/previous-<n>/)")
+    else:
         write_text_atomic(snapshot, text)
+    # Every level's sweep must be this one before any level runs.
+    for level in levels:
+        alpha = f"planner.alpha={alpha_for(level)}"
+        check_manifest(out_dir / level_dir_name(level), sweep_manifest(
+            str(snapshot), load_scenario(str(snapshot), [alpha, f'planner.name="{name}"']),
+            runs=runs, planners=[name], root_seed=root_seed), top=out_dir)
     total = runs * len(levels)
     report_rows = []
     for i, level in enumerate(levels):
@@ -284,7 +317,7 @@ def format_table(report: dict[str, Any]) -> str:
                else f"[{r['wilson_ci95'][0]:.3f}, {r['wilson_ci95'][1]:.3f}]")
         clu = ("n/a" if r["run_clustered_ci95"][0] is None
                else f"[{r['run_clustered_ci95'][0]:.3f}, {r['run_clustered_ci95'][1]:.3f}]")
-        line = (f"| {r['nominal']:g} | {emp} | {wil} | {clu} | {r['horizon_checks']} | "
+        line = (f"| {float(r['nominal'])!r} | {emp} | {wil} | {clu} | {r['horizon_checks']} | "
                 f"{r['runs']} ({r['errors']} errors) |")
         if split:
             line += f" {_rate_cell(r, 'constrained')} | {_rate_cell(r, 'hybrid')} |"
