@@ -651,6 +651,9 @@ def _convert(value: Any, hint: Any, path: str) -> Any:
     if hint is str:
         if not isinstance(value, str):
             _fail(path, value, "must be a string")
+        if any(0xD800 <= ord(c) <= 0xDFFF for c in value):
+            _fail(path, value, "must be Unicode text (it holds a lone surrogate, as from "
+                  "bytes that are not UTF-8)")
         return value
     raise TypeError(f"unsupported type hint {hint!r} at {path}")
 
@@ -771,6 +774,30 @@ def _check_faults(s: Scenario) -> None:
         if f.kind == "odometry_bias" and not any(f.bias_rad_s):
             _fail(f"{where}.bias_rad_s", list(f.bias_rad_s), "must not be all zero")
 
+#: A scenario table or ``--set`` value nesting deeper than this is refused (the
+#: schema's deepest field, ``prior.components[k].cov_m2[i][j]``, is 5 levels down).
+MAX_NESTING = 16
+
+
+def _nesting(obj: Any) -> int:
+    """How deeply ``obj`` nests tables and arrays (iterative: any depth is safe)."""
+    deepest, stack = 0, [(obj, 1)]
+    while stack:
+        item, level = stack.pop()
+        if isinstance(item, Mapping | list | tuple):
+            deepest = max(deepest, level)
+            if level <= MAX_NESTING:
+                stack.extend((v, level + 1) for v in
+                             (item.values() if isinstance(item, Mapping) else item))
+    return deepest
+
+
+def _check_nesting(where: str, obj: Any) -> None:
+    if _nesting(obj) > MAX_NESTING:
+        raise ScenarioError(f"{where}: tables and arrays nested deeper than {MAX_NESTING} "
+                            "levels")
+
+
 def parse_override(text: str) -> tuple[list[str], Any]:
     """Parse ``--set key.path=value``; the value is read as a TOML value, else a string."""
     if "=" not in text:
@@ -779,10 +806,16 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     key = key.strip()
     if not key or any(not part for part in key.split(".")):
         raise ScenarioError(f"--set {text!r}: empty key")
+    if len(key.split(".")) > MAX_NESTING:
+        raise ScenarioError(f"--set {key[:40]!r}...: key nested deeper than {MAX_NESTING} "
+                            "levels")
     try:
         value = tomllib.loads(f"v = {raw}")["v"]
     except tomllib.TOMLDecodeError:
         value = raw
+    except RecursionError:
+        raise ScenarioError(f"--set {key}: value nested too deeply") from None
+    _check_nesting(f"--set {key}", value)
     return key.split("."), value
 
 
@@ -790,6 +823,7 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
     """Return a copy of ``data`` with each ``KEY=VALUE`` override applied."""
     import copy
 
+    _check_nesting("scenario", data)  # deepcopy recurses
     out = copy.deepcopy(data)
     for text in overrides:
         parts, value = parse_override(text)
@@ -822,12 +856,22 @@ def read_scenario_table(name_or_path: str) -> dict[str, Any]:
             raise ScenarioError(f"scenario {name_or_path!r}: no such file or bundled scenario"
                                 + hint)
     try:
-        with path.open("rb") as fh:
-            return tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: TOML syntax error: {exc}") from None
+        raw = path.read_bytes()
     except OSError as exc:
         raise ScenarioError(f"{path}: cannot read: {exc.strerror}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{path}: not UTF-8 text (byte {exc.start + 1} is "
+                            f"0x{raw[exc.start]:02x}); TOML files are UTF-8") from None
+    try:
+        table = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: TOML syntax error: {exc}") from None
+    except RecursionError:
+        raise ScenarioError(f"{path}: tables and arrays nested too deeply") from None
+    _check_nesting(str(path), table)
+    return table
 
 
 def load_scenario(name_or_path: str, overrides: list[str] | None = None) -> Scenario:
@@ -910,6 +954,25 @@ def resolve(scenario: Scenario, rng: np.random.Generator, max_tries: int = 10_00
 # ---------------------------------------------------------------------------
 
 
+# TOML basic strings: the short escapes, and \uXXXX for every other control character.
+_TOML_ESCAPES = {'"': '\\"', "\\": "\\\\", "\b": "\\b", "\t": "\\t", "\n": "\\n",
+                 "\f": "\\f", "\r": "\\r"}
+
+
+def _toml_string(text: str) -> str:
+    """``text`` as a TOML basic string: quote, backslash and every control character
+    (U+0000 to U+001F, U+007F) escaped, so that any text loads back as it was."""
+    out = []
+    for c in text:
+        if c in _TOML_ESCAPES:
+            out.append(_TOML_ESCAPES[c])
+        elif ord(c) < 0x20 or ord(c) == 0x7F:
+            out.append(f"\\u{ord(c):04X}")
+        else:
+            out.append(c)
+    return '"' + "".join(out) + '"'
+
+
 def _toml_value(value: Any) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
@@ -918,7 +981,7 @@ def _toml_value(value: Any) -> str:
     if isinstance(value, float):
         return repr(value)  # shortest round-trip representation
     if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
+        return _toml_string(value)
     if isinstance(value, tuple | list):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
     raise TypeError(f"cannot write {value!r} as TOML")
@@ -968,6 +1031,9 @@ def scenario_from_toml(text: str, where: str) -> Scenario:
         table = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{where}: TOML syntax error: {exc}") from None
+    except RecursionError:
+        raise ScenarioError(f"{where}: tables and arrays nested too deeply") from None
+    _check_nesting(where, table)
     return scenario_from_dict(table)
 
 
