@@ -192,6 +192,8 @@ def build_parser() -> argparse.ArgumentParser:
 def _writable_out(out: str) -> Path:
     from jet_mj.atomic_io import check_writable_dir
 
+    if not out.strip():
+        raise BadInput(f"--out {out!r}: empty; give a folder")
     try:
         return check_writable_dir(out)
     except OSError as exc:
@@ -244,8 +246,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from jet_mj.planning.registry import check_planner_spec
 
     check_planner_spec(scenario.planner.name)  # a bad spec is exit 2 before any work
-    out = _writable_out(args.out or os.path.join("out", f"{_slug(scenario.name)}-seed"
-                                                 f"{scenario.seed}"))
+    out = _writable_out(args.out if args.out is not None else os.path.join(
+        "out", f"{_slug(scenario.name)}-seed{scenario.seed}"))
 
     from jet_mj.atomic_io import write_json_atomic, write_text_atomic
     from jet_mj.episode import run_episode, spawn_rngs

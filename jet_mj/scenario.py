@@ -42,14 +42,119 @@ def _fail(path: str, value: Any, why: str) -> typing.NoReturn:
     raise ScenarioError(f"{path} = {value!r}: {why}")
 
 
+#: The accepted range of every numeric field, inclusive, by its path without
+#: indices (``faults[2].start_s`` is ``faults.start_s``). Each range is what a
+#: person would expect of a small indoor testbed, and together with the budgets
+#: below it keeps every accepted scenario to bounded time and memory (a 50 m
+#: arena is a 2500-cell prior lattice; a 1e6 m one would be 1e12). The section
+#: docstrings repeat them beside each field.
+LIMITS: dict[str, tuple[float, float]] = {
+    "duration_s": (0.0, 3600.0),
+    "seed": (0, 2**63 - 1),
+    "arena.size_m": (1.0, 50.0),
+    "arena.wall_height_m": (0.0, 5.0),
+    "arena.wall_thickness_m": (0.0, 2.0),
+    "obstacles.center_m": (-25.0, 25.0),
+    "obstacles.half_size_m": (0.0, 25.0),
+    "robots.count": (1, 16),
+    "robots.poses.theta": (-2 * math.pi, 2 * math.pi),
+    "robots.min_spacing_m": (0.0, 50.0),
+    "robots.max_speed_m_s": (0.0, 5.0),
+    "robots.wheel_radius_m": (0.005, 0.5),
+    "robots.track_width_m": (0.05, 2.0),
+    "robots.footprint_radius_m": (0.05, 2.0),
+    "robots.guard_clearance_m": (0.0, 2.0),
+    "robots.guard_braking_distance_m": (0.0, 10.0),
+    "targets.count": (0, 64),
+    "targets.initial_speed_m_s": (0.0, 5.0),
+    "targets.accel_noise_q": (0.0, 10.0),
+    "targets.max_speed_m_s": (0.0, 5.0),
+    "targets.radius_m": (0.01, 2.0),
+    "targets.min_robot_distance_m": (0.0, 50.0),
+    "sensor.range_m": (0.0, 50.0),
+    "sensor.fov_deg": (1.0, 360.0),
+    "sensor.sigma_m": (0.0, 10.0),
+    "sensor.noise_range_m": (0.0, 1.0),
+    "sensor.noise_range_per_m": (0.0, 1.0),
+    "sensor.noise_bearing_rad": (0.0, 1.0),
+    "sensor.clutter_rate": (0.0, 20.0),
+    "planner.dt_s": (0.0, 2.0),
+    "planner.horizon_s": (0.0, 60.0),
+    "planner.separation_m": (0.0, 50.0),
+    "planner.nbv_lookahead_m": (0.0, 50.0),
+    "planner.path_accel_limit_m_s2": (0.0, 50.0),
+    "planner.path_lateral_accel_limit_m_s2": (0.0, 50.0),
+    "physics.sim_dt_s": (1e-4, 0.02),
+    "physics.control_dt_s": (1e-4, 0.5),
+    "estimation.wheel_speed_noise_std_rad_s": (0.0, 10.0),
+    "estimation.fix_std_m": (0.0, 10.0),
+    "estimation.fix_rate_hz": (0.0, 100.0),
+    "estimation.slip_noise_xy_m2_s": (0.0, 1.0),
+    "estimation.slip_noise_theta_rad2_s": (0.0, 1.0),
+    "estimation.loss_threshold_m2": (0.0, 100.0),
+    "estimation.loss_timeout_s": (0.0, 3600.0),
+    "estimation.untracked_max_components": (1, 256),
+    "estimation.untracked_diffusion_m2_s": (0.0, 10.0),
+    "prior.exclusion_radius_m": (0.0, 50.0),
+    "prior.expected_count": (-1e6, 100.0),
+    "prior.components.weight": (0.0, 1e6),
+    "prior.components.mean_m": (-1e3, 1e3),
+    "prior.components.cov_m2": (1e-6, 1e4),
+    "faults.start_s": (0.0, 3600.0),
+    "faults.duration_s": (0.0, 1e6),
+    "faults.factor": (1.0, 100.0),
+    "faults.count": (1, 64),
+    "faults.bias_rad_s": (-100.0, 100.0),
+}
+
+#: Budgets over several fields: the number of planning steps (duration_s / dt_s),
+#: of MuJoCo steps (duration_s / sim_dt_s), the horizon's steps (horizon_s / dt_s),
+#: the prior's components, the OIs at once (targets.count and every
+#: extra_targets), the obstacles, and the false alarms per planning step
+#: (robots.count * sensor.clutter_rate).
+MAX_PLANNING_STEPS = 36_000
+MAX_PHYSICS_STEPS = 1_800_000
+MAX_HORIZON_STEPS = 100
+MAX_PRIOR_COMPONENTS = 256
+MAX_TARGETS_AT_ONCE = 64
+MAX_OBSTACLES = 64
+MAX_CLUTTER_PER_STEP = 100.0
+MAX_FAULTS = 64
+# The free floor an OI needs around it when placed (resolve, faults.entry_state).
+_OI_PAD_M = 0.05
+
+
+def _limits(path: str) -> tuple[float, float]:
+    return LIMITS.get(re.sub(r"\[\d+\]", "", path), (-math.inf, math.inf))
+
+
+def _check_number(path: str, value: Any, *, positive: bool = False,
+                  integer: bool = False) -> None:
+    """The one range check of the schema: ``value`` is a finite number (an integer if
+    ``integer``) within the :data:`LIMITS` of ``path``, and above 0 if ``positive``.
+    Fails with the path, the value and the range."""
+    lo, hi = _limits(path)
+    if integer:
+        if not (isinstance(value, int) and not isinstance(value, bool) and lo <= value <= hi):
+            _fail(path, value, f"must be an integer in [{lo}, {hi}]")
+        return
+    strict = positive and lo <= 0.0
+    lo = max(lo, 0.0) if positive else lo
+    ok = (isinstance(value, int | float) and not isinstance(value, bool)
+          and math.isfinite(value) and (value > lo if strict else value >= lo) and value <= hi)
+    if not ok:
+        _fail(path, value, f"must be a finite number in {'(' if strict else '['}{lo:g}, "
+              f"{hi:g}]")
+
+
 def _positive(path: str, value: float) -> None:
-    if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-        _fail(path, value, "must be a positive finite number")
+    """Above 0, within :data:`LIMITS`."""
+    _check_number(path, value, positive=True)
 
 
 def _non_negative(path: str, value: float) -> None:
-    if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-        _fail(path, value, "must be a non-negative finite number")
+    """At least 0 (the fields using it have a low limit of 0), within :data:`LIMITS`."""
+    _check_number(path, value)
 
 
 # ---------------------------------------------------------------------------
@@ -63,14 +168,16 @@ class Obstacle:
 
     Attributes
     ----------
-    center_m : (x, y) of the box centre, metres.
-    half_size_m : (half width in x, half width in y), metres.
+    center_m : (x, y) of the box centre, metres, in [-25, 25]; the box lies in the arena.
+    half_size_m : (half width in x, half width in y), metres, in (0, 25].
     """
 
     center_m: tuple[float, float]
     half_size_m: tuple[float, float]
 
     def __post_init__(self) -> None:
+        _check_number("obstacles.center_m[0]", self.center_m[0])
+        _check_number("obstacles.center_m[1]", self.center_m[1])
         _positive("obstacles.half_size_m[0]", self.half_size_m[0])
         _positive("obstacles.half_size_m[1]", self.half_size_m[1])
 
@@ -87,8 +194,10 @@ class ArenaConfig:
 
     Attributes
     ----------
-    size_m : (width along x, height along y) of the free floor inside the walls, metres.
-    wall_height_m, wall_thickness_m : wall geometry, metres.
+    size_m : (width along x, height along y) of the free floor inside the walls, metres,
+        each in [1, 50] (the untracked prior is a lattice of about 1 m cells: at most
+        2500 of them).
+    wall_height_m, wall_thickness_m : wall geometry, metres, in (0, 5] and (0, 2].
     """
 
     size_m: tuple[float, float] = (12.0, 12.0)
@@ -120,18 +229,22 @@ class RobotsConfig:
 
     Attributes
     ----------
-    count : number of robots ``n``.
-    poses : optional start poses (x m, y m, theta rad); drawn when empty.
-    min_spacing_m : minimum centre distance between drawn start poses, metres.
-    max_speed_m_s : top speed, set by the wheel-speed limit (wheel radius x max wheel rate).
-    wheel_radius_m, track_width_m : wheel radius and distance between wheel centres, metres.
-    footprint_radius_m : radius of the disc that bounds the chassis, metres.
+    count : number of robots ``n``, in [1, 16].
+    poses : optional start poses (x m, y m, theta rad), inside the arena, theta in
+        [-2 pi, 2 pi]; drawn when empty.
+    min_spacing_m : minimum centre distance between drawn start poses, metres, in (0, 50].
+    max_speed_m_s : top speed, set by the wheel-speed limit (wheel radius x max wheel rate),
+        in (0, 5].
+    wheel_radius_m, track_width_m : wheel radius and distance between wheel centres, metres,
+        in [0.005, 0.5] and [0.05, 2] (and they must match the robot model).
+    footprint_radius_m : radius of the disc that bounds the chassis, metres, in [0.05, 2].
     collision_guard : slow a robot down before it drives into a teammate or a tracked
         OI (:mod:`controllers.collision_guard`); ``false`` turns it off, and
         ``targets.solid = false`` takes the OIs out of it (the paper's point bodies).
-    guard_clearance_m : footprint gap at which the guard stops motion towards a body, m.
+    guard_clearance_m : footprint gap at which the guard stops motion towards a body, m,
+        in [0, 2].
     guard_braking_distance_m : the guard's speed cap rises from 0 at the clearance to the
-        top speed this much farther out, m; the guard uses at least
+        top speed this much farther out, m, in (0, 10]; the guard uses at least
         ``max_speed_m_s^2 / (2 x 2.5 m/s^2)``, so that a faster robot still stops.
     """
 
@@ -147,8 +260,7 @@ class RobotsConfig:
     guard_braking_distance_m: float = 0.2
 
     def __post_init__(self) -> None:
-        if not isinstance(self.count, int) or isinstance(self.count, bool) or self.count < 1:
-            _fail("robots.count", self.count, "must be an integer >= 1")
+        _check_number("robots.count", self.count, integer=True)
         _positive("robots.min_spacing_m", self.min_spacing_m)
         _positive("robots.max_speed_m_s", self.max_speed_m_s)
         _positive("robots.wheel_radius_m", self.wheel_radius_m)
@@ -162,6 +274,9 @@ class RobotsConfig:
         for k, pose in enumerate(self.poses):
             if len(pose) != 3 or not all(math.isfinite(v) for v in pose):
                 _fail(f"robots.poses[{k}]", list(pose), "must be [x_m, y_m, theta_rad], finite")
+            lo, hi = LIMITS["robots.poses.theta"]
+            if not lo <= pose[2] <= hi:
+                _fail(f"robots.poses[{k}]", list(pose), "theta must lie in [-2 pi, 2 pi]")
 
     @property
     def max_wheel_speed_rad_s(self) -> float:
@@ -184,15 +299,19 @@ class TargetsConfig:
 
     Attributes
     ----------
-    count : number of OIs ``m`` (the paper's assignment needs ``m <= n``).
-    states : optional initial states (px, py, vx, vy); drawn when empty.
-    initial_speed_m_s : (min, max) of the drawn initial speed, m/s.
-    accel_noise_q : white-noise acceleration intensity q, m^2/s^3.
-    max_speed_m_s : OI speed cap, m/s.
+    count : number of OIs ``m`` (the paper's assignment needs ``m <= n``), in [0, 64]; with
+        every ``extra_targets`` fault at most 64 at once, and they must fit: the OIs' and
+        robots' discs cover at most a quarter of the free floor.
+    states : optional initial states (px, py, vx, vy); drawn when empty. Each lies in the
+        free arena, at least two radii from every other OI and, with ``solid``, clear of
+        every robot's footprint.
+    initial_speed_m_s : (min, max) of the drawn initial speed, m/s, in [0, max_speed_m_s].
+    accel_noise_q : white-noise acceleration intensity q, m^2/s^3, in [0, 10].
+    max_speed_m_s : OI speed cap, m/s, in (0, 5].
     deterministic : if true the OI keeps its initial velocity (study 1); the
         estimator still assumes ``accel_noise_q``.
-    radius_m : body radius of the OI, metres.
-    min_robot_distance_m : drawn OIs start at least this far from every robot.
+    radius_m : body radius of the OI, metres, in [0.01, 2], and an OI must fit in the arena.
+    min_robot_distance_m : drawn OIs start at least this far from every robot, m, in [0, 50].
     allow_more_than_robots : accept ``m > n`` (outside the paper's guarantee).
     initially_tracked : the OIs start as tracks (study 1), not in the untracked belief.
     solid : if false, robots and OIs pass through each other, as the paper's point
@@ -214,8 +333,7 @@ class TargetsConfig:
     solid: bool = True
 
     def __post_init__(self) -> None:
-        if not isinstance(self.count, int) or isinstance(self.count, bool) or self.count < 0:
-            _fail("targets.count", self.count, "must be an integer >= 0")
+        _check_number("targets.count", self.count, integer=True)
         lo, hi = self.initial_speed_m_s
         _non_negative("targets.initial_speed_m_s[0]", lo)
         _non_negative("targets.initial_speed_m_s[1]", hi)
@@ -246,12 +364,14 @@ class SensorConfig:
     Attributes
     ----------
     preset : ``paper`` (ring sensor, one mixand) or ``forward-camera``.
-    range_m : hard range cut-off, metres.
-    fov_deg : horizontal field of view, degrees (360 for the ring sensor).
-    sigma_m : standard deviation of each detector mixand, metres.
+    range_m : hard range cut-off, metres, in (0, 50].
+    fov_deg : horizontal field of view, degrees (360 for the ring sensor), in [1, 360].
+    sigma_m : standard deviation of each detector mixand, metres, in (0, 10].
     noise_range_m, noise_range_per_m, noise_bearing_rad : range-bearing
-        measurement noise, std = noise_range_m + noise_range_per_m * range.
-    clutter_rate : Poisson false alarms per scan in the field of view.
+        measurement noise, std = noise_range_m + noise_range_per_m * range; each in [0, 1]
+        (m, m/m, rad).
+    clutter_rate : Poisson false alarms per scan in the field of view, in [0, 20], and at
+        most 100 per planning step over the team (``robots.count * clutter_rate``).
     """
 
     preset: str = "paper"
@@ -267,8 +387,7 @@ class SensorConfig:
         if self.preset not in SENSOR_PRESETS:
             _fail("sensor.preset", self.preset, f"must be one of {sorted(SENSOR_PRESETS)}")
         _positive("sensor.range_m", self.range_m)
-        if not (0 < self.fov_deg <= 360):
-            _fail("sensor.fov_deg", self.fov_deg, "must be in (0, 360]")
+        _check_number("sensor.fov_deg", self.fov_deg)
         _positive("sensor.sigma_m", self.sigma_m)
         _non_negative("sensor.noise_range_m", self.noise_range_m)
         _non_negative("sensor.noise_range_per_m", self.noise_range_per_m)
@@ -291,11 +410,14 @@ class PlannerConfig:
         or a name registered under the entry-point group ``jet_mj.planners``. The
         file is checked for the form; whether the spec imports is checked when the
         planner is built (:func:`jet_mj.planning.registry.resolve_planner`).
-    dt_s : sensing and re-planning period, seconds.
-    horizon_s : NBV horizon ``T``, a positive multiple of ``dt_s``, seconds.
+    dt_s : sensing and re-planning period, seconds, in (0, 2]; a multiple of
+        ``physics.control_dt_s``, at most ``duration_s``, and the episode is at most 36000
+        planning steps (``duration_s / dt_s``).
+    horizon_s : NBV horizon ``T``, a positive multiple of ``dt_s``, seconds, in (0, 60] and
+        at most 100 steps of ``dt_s``.
     alpha : chance-constraint level; the assigned robot sees its OI at ``t0 + T``
         with probability at least ``1 - alpha``.
-    separation_m : NBV separation ``M`` between unassigned robots, metres.
+    separation_m : NBV separation ``M`` between unassigned robots, metres, in (0, 50].
     chance_margin : JET plans its chance constraint at ``1 - alpha + chance_margin``, a
         constraint tightening that absorbs what the model leaves out (controller
         error, the bodies' keep-out, unmodelled OI accelerations); the guarantee and
@@ -307,14 +429,14 @@ class PlannerConfig:
         probability blurred by ``N(0, L^2 I)`` with ``L`` this length, metres (module
         notes of :mod:`jet_mj.planning.nbv`, "Look-ahead"). 0 is the paper's purely
         terminal objective, under which an explorer with no mass in reach has a
-        flat objective and idles.
+        flat objective and idles. In [0, 50].
     path_accel_limit_m_s2 : JET's path OCP bounds each wheel's acceleration to this, at
         the rim, m/s^2, and starts from the odometry's wheel rates (module notes of
         :mod:`jet_mj.planning.path`, "Acceleration limit"). 0, the default, is the
-        paper's kinematic unicycle; the robot model's motors give about 2.8 m/s^2.
+        paper's kinematic unicycle; the robot model's motors give about 2.8 m/s^2. In [0, 50].
     path_lateral_accel_limit_m_s2 : and keeps its centripetal acceleration ``|v omega|``
         below this, m/s^2 (an inner wheel lifts from about 6 m/s^2). 0, the default,
-        leaves turns to the wheel-rate bounds, which cap it at 1.7 m/s^2 at 1 m/s.
+        leaves turns to the wheel-rate bounds, which cap it at 1.7 m/s^2 at 1 m/s. In [0, 50].
     assignment_cost : the cost of JET's assignment edges: ``euclidean`` (the paper: the
         distance to the OI's expected position at ``t0 + T``) or ``detection`` (-ln of
         the best achievable detection probability, which accounts for the robot's
@@ -344,6 +466,10 @@ class PlannerConfig:
         if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
             _fail("planner.horizon_s", self.horizon_s,
                   f"must be a positive multiple of planner.dt_s = {self.dt_s}")
+        if round(ratio) > MAX_HORIZON_STEPS:
+            _fail("planner.horizon_s", self.horizon_s,
+                  f"is {round(ratio)} steps of planner.dt_s = {self.dt_s}, more than "
+                  f"{MAX_HORIZON_STEPS}")
         if not (isinstance(self.alpha, int | float) and 0.0 < self.alpha < 1.0):
             _fail("planner.alpha", self.alpha, "must lie in the open interval (0, 1)")
         _positive("planner.separation_m", self.separation_m)
@@ -384,8 +510,11 @@ class PhysicsConfig:
 
     Attributes
     ----------
-    sim_dt_s : MuJoCo time step, seconds; ``planner.dt_s`` must be a multiple of it.
-    control_dt_s : trajectory-tracker period, seconds (a multiple of ``sim_dt_s``).
+    sim_dt_s : MuJoCo time step, seconds, in [1e-4, 0.02]; ``planner.dt_s`` must be a
+        multiple of it, and an episode is at most 1.8 million MuJoCo steps
+        (``duration_s / sim_dt_s``: an hour at the default 2 ms).
+    control_dt_s : trajectory-tracker period, seconds (a multiple of ``sim_dt_s``), in
+        [1e-4, 0.5].
     """
 
     sim_dt_s: float = 0.002
@@ -406,18 +535,19 @@ class EstimationConfig:
 
     Attributes
     ----------
-    wheel_speed_noise_std_rad_s : std of each odometry wheel-speed reading, rad/s.
-    fix_std_m : std of each coordinate of a position fix, metres.
-    fix_rate_hz : position fixes per second (0: odometry only).
+    wheel_speed_noise_std_rad_s : std of each odometry wheel-speed reading, rad/s, in (0, 10].
+    fix_std_m : std of each coordinate of a position fix, metres, in (0, 10].
+    fix_rate_hz : position fixes per second (0: odometry only), in [0, 100].
     slip_noise_xy_m2_s, slip_noise_theta_rad2_s : white-noise intensities the
         EKF adds for what odometry misses (wheel slip, tyre compression), per
-        axis, m^2/s and rad^2/s; calibrated against MuJoCo (tests/test_estimation_physics.py).
+        axis, m^2/s and rad^2/s, each in [0, 1]; calibrated against MuJoCo
+        (tests/test_estimation_physics.py).
     loss_threshold_m2 : a track whose position covariance has a spectral norm
-        above this is lost (the paper's 0.27 m^2 "two sensor radii").
-    loss_timeout_s : ... or when it has gone unseen this long, seconds.
-    untracked_max_components : size of the untracked-OI mixture.
+        above this is lost (the paper's 0.27 m^2 "two sensor radii"), in (0, 100].
+    loss_timeout_s : ... or when it has gone unseen this long, seconds, in (0, 3600].
+    untracked_max_components : size of the untracked-OI mixture, an integer in [1, 256].
     untracked_diffusion_m2_s : random-walk variance rate of an untracked OI's
-        position per axis, m^2/s (the belief has no velocity state).
+        position per axis, m^2/s (the belief has no velocity state), in [0, 10].
     track_walls : if true (default), each track's Kalman prediction is reflected
         at the arena walls (shrunk by ``targets.radius_m``), as the OIs bounce off
         them. False is the paper's unbounded constant-velocity model, whose tracks
@@ -445,15 +575,21 @@ class EstimationConfig:
         _non_negative("estimation.slip_noise_theta_rad2_s", self.slip_noise_theta_rad2_s)
         _positive("estimation.loss_threshold_m2", self.loss_threshold_m2)
         _positive("estimation.loss_timeout_s", self.loss_timeout_s)
-        if self.untracked_max_components < 1:
-            _fail("estimation.untracked_max_components", self.untracked_max_components,
-                  "must be an integer >= 1")
+        _check_number("estimation.untracked_max_components", self.untracked_max_components,
+                      integer=True)
         _non_negative("estimation.untracked_diffusion_m2_s", self.untracked_diffusion_m2_s)
 
 
 @dataclass(frozen=True, kw_only=True)
 class PriorComponent:
-    """One Gaussian of a given untracked-OI prior (weights are normalised later)."""
+    """One Gaussian of a given untracked-OI prior (weights are normalised later).
+
+    Attributes
+    ----------
+    weight : relative weight, in (0, 1e6].
+    mean_m : (x, y) of its mean, metres, each in [-1000, 1000].
+    cov_m2 : its 2x2 covariance, m^2: symmetric, eigenvalues in [1e-6, 1e4].
+    """
 
     weight: float
     mean_m: tuple[float, float]
@@ -461,11 +597,15 @@ class PriorComponent:
 
     def __post_init__(self) -> None:
         _positive("prior.components.weight", self.weight)
+        _check_number("prior.components.mean_m[0]", self.mean_m[0])
+        _check_number("prior.components.mean_m[1]", self.mean_m[1])
         cov = np.asarray(self.cov_m2, dtype=float)
-        if cov.shape != (2, 2) or not np.allclose(cov, cov.T) or np.any(
-                np.linalg.eigvalsh(cov) <= 0):
+        lo, hi = LIMITS["prior.components.cov_m2"]
+        if cov.shape != (2, 2) or not np.all(np.abs(cov) <= hi) or \
+                not np.allclose(cov, cov.T) or np.any(np.linalg.eigvalsh(cov) < lo):
             _fail("prior.components.cov_m2", [list(r) for r in self.cov_m2],
-                  "must be a symmetric positive definite 2x2 matrix")
+                  f"must be a symmetric positive definite 2x2 matrix with eigenvalues in "
+                  f"[{lo:g}, {hi:g}] m^2")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -476,12 +616,13 @@ class PriorConfig:
     ----------
     kind : ``uniform`` (over the free arena, away from the robots' start), or
         ``mixture`` (only the given components).
-    exclusion_radius_m : for ``uniform``, no prior mass within this distance of a start pose.
-    components : Gaussians of the prior. With ``kind = "uniform"`` they are mixed
+    exclusion_radius_m : for ``uniform``, no prior mass within this distance of a start pose,
+        m, in [0, 50]; some of the arena must stay outside it.
+    components : Gaussians of the prior (at most 256). With ``kind = "uniform"`` they are mixed
         with the uniform part, which keeps the weight ``uniform_weight`` (study 1's
         "nearly uniform except for a peak").
     uniform_weight : weight of the uniform part when components are given, in (0, 1].
-    expected_count : prior expected number of OIs (the paper's m is unknown);
+    expected_count : prior expected number of OIs (the paper's m is unknown), at most 100;
         negative means "use targets.count".
     """
 
@@ -495,6 +636,10 @@ class PriorConfig:
         if self.kind not in ("uniform", "mixture"):
             _fail("prior.kind", self.kind, "must be 'uniform' or 'mixture'")
         _non_negative("prior.exclusion_radius_m", self.exclusion_radius_m)
+        _check_number("prior.expected_count", self.expected_count)
+        if len(self.components) > MAX_PRIOR_COMPONENTS:
+            _fail("prior.components", len(self.components),
+                  f"at most {MAX_PRIOR_COMPONENTS} components")
         if not (0.0 < self.uniform_weight <= 1.0):
             _fail("prior.uniform_weight", self.uniform_weight, "must lie in (0, 1]")
         if self.kind == "uniform" and self.components and self.uniform_weight == 1.0:
@@ -531,21 +676,25 @@ class FaultConfig:
     kind : ``sensor_dropout``, ``robot_failure``, ``solver_failure``,
         ``measurement_corruption``, ``target_burst``, ``extra_targets``,
         ``fix_loss`` or ``odometry_bias``.
-    start_s : when the fault starts, seconds of simulated time.
-    duration_s : how long it lasts, seconds (> 0; it may outlast the episode).
+    start_s : when the fault starts, seconds of simulated time, in [0, 3600].
+    duration_s : how long it lasts, seconds, in (0, 1e6] (it may outlast the episode).
     robot : the robot it hits; ``-1`` (all robots) only for
         ``measurement_corruption`` and ``fix_loss``.
     target : the OI of a ``target_burst``.
-    factor : a ``target_burst`` OI moves at ``factor`` times its modelled speed (> 1).
+    factor : a ``target_burst`` OI moves at ``factor`` times its modelled speed, in (1, 100].
     mode : ``measurement_corruption`` values: ``nan``, ``inf`` or ``outlier``
         (finite, 1e3 to 1e6 m away).
     channel : what ``measurement_corruption`` corrupts: ``detections``
         (one extra corrupt detection per robot and step), ``fixes`` (every due
         position fix replaced) or ``both``.
     solver : which ``solver_failure`` solver fails: ``path``, ``nbv`` or ``both``.
-    count : number of extra OIs of ``extra_targets`` (>= 1); they enter the
-        arena at ``start_s`` and leave it at the end of the window.
-    bias_rad_s : (left, right) bias added to the measured wheel speeds, rad/s.
+    count : number of extra OIs of ``extra_targets``, in [1, 64]; they enter the
+        arena at ``start_s`` and leave it at the end of the window. They must fit
+        (``targets.count``).
+    bias_rad_s : (left, right) bias added to the measured wheel speeds, rad/s, each in
+        [-100, 100].
+
+    A scenario has at most 64 faults.
     """
 
     kind: str = ""
@@ -572,7 +721,17 @@ class FaultConfig:
 
 @dataclass(frozen=True, kw_only=True)
 class Scenario:
-    """Everything that defines one episode. See the section classes for units."""
+    """Everything that defines one episode. See the section classes for units.
+
+    Attributes
+    ----------
+    name, description : free text (any Unicode; control characters are escaped when
+        written back).
+    seed : root seed, an integer >= 0.
+    duration_s : simulated seconds, in (0, 3600], at least ``planner.dt_s``; at most 36000
+        planning steps and 1.8 million MuJoCo steps.
+    obstacles : at most 64 boxes.
+    """
 
     name: str = "custom"
     description: str = ""
@@ -694,8 +853,8 @@ def _check_consistency(s: Scenario) -> None:
         _fail("planner.dt_s", s.planner.dt_s,
               f"must be a multiple of physics.control_dt_s = {s.physics.control_dt_s}")
     _positive("duration_s", s.duration_s)
-    if isinstance(s.seed, bool) or s.seed < 0:
-        _fail("seed", s.seed, "must be a non-negative integer")
+    _check_number("seed", s.seed, integer=True)
+    _check_budgets(s)
     margin = s.robots.footprint_radius_m
     for k, ob in enumerate(s.obstacles):
         lo = np.asarray(ob.center_m) - ob.half_size_m
@@ -720,20 +879,106 @@ def _check_consistency(s: Scenario) -> None:
                       f"is {d:.3f} m from robots.poses[{a}], closer than two footprint radii "
                       f"({2 * margin} m)")
     states = np.asarray(s.targets.states, dtype=float).reshape(-1, 4)
+    radius = s.targets.radius_m
     for k, st in enumerate(states):
         where = f"targets.states[{k}]"
-        if not s.arena.contains(st[:2], s.targets.radius_m):
+        if not s.arena.contains(st[:2], radius):
             _fail(where, st.tolist(), "is outside the arena")
         for j, ob in enumerate(s.obstacles):
-            if ob.contains(st[:2], s.targets.radius_m):
+            if ob.contains(st[:2], radius):
                 _fail(where, st.tolist(), f"is inside obstacles[{j}]")
+        for j in range(k):
+            d = float(np.hypot(*(st[:2] - states[j, :2])))
+            if d < 2 * radius:
+                _fail(where, st.tolist(), f"is {d:.3f} m from targets.states[{j}], closer than "
+                      f"two OI radii ({2 * radius} m)")
+        if s.targets.solid:
+            for j, p in enumerate(poses):
+                d = float(np.hypot(*(st[:2] - p[:2])))
+                if d < radius + margin:
+                    _fail(where, st.tolist(), f"is {d:.3f} m from robots.poses[{j}]: inside "
+                          f"the robot (radius {radius} m + footprint {margin} m)")
+    _check_exclusion(s, poses)
     _check_faults(s)
+
+
+def _check_budgets(s: Scenario) -> None:
+    """The budgets of :data:`MAX_PLANNING_STEPS` and the others: every accepted scenario
+    runs to its end in bounded time and memory."""
+    dt = s.planner.dt_s
+    if s.duration_s < dt - 1e-9:
+        _fail("duration_s", s.duration_s, f"is shorter than planner.dt_s = {dt}: no planning "
+              "step would run")
+    if s.duration_s / dt > MAX_PLANNING_STEPS:
+        _fail("duration_s", s.duration_s, f"is {s.duration_s / dt:.0f} steps of planner.dt_s "
+              f"= {dt}, more than {MAX_PLANNING_STEPS}")
+    physics_steps = s.duration_s / s.physics.sim_dt_s
+    if physics_steps > MAX_PHYSICS_STEPS:
+        _fail("duration_s", s.duration_s, f"with physics.sim_dt_s = {s.physics.sim_dt_s} is "
+              f"{physics_steps:.0f} MuJoCo steps, more than {MAX_PHYSICS_STEPS}")
+    if len(s.obstacles) > MAX_OBSTACLES:
+        _fail("obstacles", len(s.obstacles), f"at most {MAX_OBSTACLES} obstacles")
+    clutter = s.robots.count * s.sensor.clutter_rate
+    if clutter > MAX_CLUTTER_PER_STEP:
+        _fail("sensor.clutter_rate", s.sensor.clutter_rate,
+              f"gives {clutter:g} false alarms per step over robots.count = {s.robots.count}, "
+              f"more than {MAX_CLUTTER_PER_STEP:g}")
+    t = s.targets
+    half = min(s.arena.size_m) / 2.0
+    if t.count and t.radius_m + _OI_PAD_M >= half:
+        _fail("targets.radius_m", t.radius_m, f"leaves no room for an OI in the arena "
+              f"(half the smaller side is {half:g} m)")
+
+
+def _check_extra_targets(s: Scenario) -> None:
+    """``extra_targets`` enter mid-run (:meth:`jet_mj.faults.FaultSchedule.entry_state`),
+    so they must fit for sure: at most :data:`MAX_TARGETS_AT_ONCE` OIs at once, and the
+    floor their centres may take is at least twice what the other OIs and the robots
+    keep from a new one (then each random try succeeds with probability above 1/2)."""
+    t = s.targets
+    extras = [(k, f) for k, f in enumerate(s.faults) if f.kind == "extra_targets"]
+    if not extras:
+        return
+    at_once = t.count + sum(f.count for _, f in extras)
+    where, value = f"faults[{extras[-1][0]}].count", extras[-1][1].count
+    if at_once > MAX_TARGETS_AT_ONCE:
+        _fail(where, value, f"makes {at_once} OIs at once, more than {MAX_TARGETS_AT_ONCE}")
+    pad = t.radius_m + _OI_PAD_M
+    width, height = s.arena.size_m
+    floor = max(0.0, width - 2 * pad) * max(0.0, height - 2 * pad)
+    floor -= sum(4 * (ob.half_size_m[0] + pad) * (ob.half_size_m[1] + pad) for ob in s.obstacles)
+    kept = (at_once - 1) * math.pi * (2 * pad) ** 2 + \
+        s.robots.count * math.pi * (s.robots.footprint_radius_m + pad) ** 2
+    if kept > floor / 2.0:
+        _fail(where, value, f"{at_once} OIs of targets.radius_m = {t.radius_m} and "
+              f"{s.robots.count} robots do not fit: they keep {kept:.1f} m^2 of the "
+              f"{max(floor, 0.0):.1f} m^2 an OI may enter, more than half")
+
+
+def _check_exclusion(s: Scenario, poses: np.ndarray) -> None:
+    """A ``uniform`` prior keeps some mass outside ``prior.exclusion_radius_m`` of the
+    start poses: the cell centres of its lattice (about 1 m cells,
+    :meth:`jet_mj.belief.untracked.UntrackedBelief.uniform_prior`) are not all excluded."""
+    p = s.prior
+    if p.kind != "uniform" or p.exclusion_radius_m <= 0 or not len(poses):
+        return
+    xmin, xmax, ymin, ymax = s.arena.bounds
+    nx, ny = max(1, round(xmax - xmin)), max(1, round(ymax - ymin))
+    gx = xmin + (xmax - xmin) / nx * (np.arange(nx) + 0.5)
+    gy = ymin + (ymax - ymin) / ny * (np.arange(ny) + 0.5)
+    cells = np.stack(np.meshgrid(gx, gy, indexing="ij"), -1).reshape(-1, 2)
+    d = np.linalg.norm(cells[:, None] - poses[None, :, :2], axis=-1)
+    if not np.any(np.all(d >= p.exclusion_radius_m, axis=1)):
+        _fail("prior.exclusion_radius_m", p.exclusion_radius_m,
+              "excludes the whole arena around the start poses: no prior mass is left")
 
 
 def _check_faults(s: Scenario) -> None:
     """The ``[[faults]]`` entries: kind, window and the kind's own fields."""
     n, m = s.robots.count, s.targets.count
     defaults = FaultConfig()
+    if len(s.faults) > MAX_FAULTS:
+        _fail("faults", len(s.faults), f"at most {MAX_FAULTS} faults")
     for k, f in enumerate(s.faults):
         where = f"faults[{k}]"
         if f.kind not in FAULT_KINDS:
@@ -759,8 +1004,9 @@ def _check_faults(s: Scenario) -> None:
             if not 0 <= f.target < m:
                 _fail(f"{where}.target", f.target,
                       f"must be an OI index in [0, {m}) (targets.count = {m})")
-            if not (math.isfinite(f.factor) and f.factor > 1.0):
-                _fail(f"{where}.factor", f.factor, "must be a finite number > 1")
+            if not (math.isfinite(f.factor) and 1.0 < f.factor <= LIMITS["faults.factor"][1]):
+                _fail(f"{where}.factor", f.factor,
+                      f"must be a finite number in (1, {LIMITS['faults.factor'][1]:g}]")
         if f.kind == "measurement_corruption":
             if f.mode not in ("nan", "inf", "outlier"):
                 _fail(f"{where}.mode", f.mode, "must be 'nan', 'inf' or 'outlier'")
@@ -769,10 +1015,14 @@ def _check_faults(s: Scenario) -> None:
                       "must be 'detections', 'fixes' or 'both'")
         if f.kind == "solver_failure" and f.solver not in ("path", "nbv", "both"):
             _fail(f"{where}.solver", f.solver, "must be 'path', 'nbv' or 'both'")
-        if f.kind == "extra_targets" and not 1 <= f.count <= 64:
-            _fail(f"{where}.count", f.count, "must be an integer in [1, 64]")
-        if f.kind == "odometry_bias" and not any(f.bias_rad_s):
-            _fail(f"{where}.bias_rad_s", list(f.bias_rad_s), "must not be all zero")
+        if f.kind == "extra_targets":
+            _check_number(f"{where}.count", f.count, integer=True)
+        if f.kind == "odometry_bias":
+            _check_number(f"{where}.bias_rad_s[0]", f.bias_rad_s[0])
+            _check_number(f"{where}.bias_rad_s[1]", f.bias_rad_s[1])
+            if not any(f.bias_rad_s):
+                _fail(f"{where}.bias_rad_s", list(f.bias_rad_s), "must not be all zero")
+    _check_extra_targets(s)
 
 #: A scenario table or ``--set`` value nesting deeper than this is refused (the
 #: schema's deepest field, ``prior.components[k].cov_m2[i][j]``, is 5 levels down).
@@ -906,13 +1156,20 @@ def resolve(scenario: Scenario, rng: np.random.Generator, max_tries: int = 10_00
         return bool(s.arena.contains(xy, pad)) and not any(
             ob.contains(xy, pad) for ob in s.obstacles)
 
+    given_ois = np.asarray(targets.states, dtype=float).reshape(-1, 4)[:, :2]
+
+    def clear_of_ois(xy: np.ndarray) -> bool:  # a drawn robot never starts on a given OI
+        return not targets.solid or not len(given_ois) or bool(np.all(
+            np.hypot(*(given_ois - xy).T) >= margin + targets.radius_m))
+
     poses = [tuple(p) for p in robots.poses]
     if not poses:
         spacing = max(robots.min_spacing_m, 2 * margin)
         placed: list[np.ndarray] = []
         for _ in range(max_tries):
             xy = rng.uniform([xmin, ymin], [xmax, ymax])
-            if free(xy, margin) and all(np.hypot(*(xy - q)) >= spacing for q in placed):
+            if free(xy, margin) and all(np.hypot(*(xy - q)) >= spacing for q in placed) \
+                    and clear_of_ois(xy):
                 placed.append(xy)
                 if len(placed) == robots.count:
                     break
@@ -930,7 +1187,7 @@ def resolve(scenario: Scenario, rng: np.random.Generator, max_tries: int = 10_00
             far = np.all(np.hypot(*(robot_xy - xy).T) >= targets.min_robot_distance_m)
             apart = all(np.hypot(xy[0] - q[0], xy[1] - q[1]) >= 2 * targets.radius_m + 0.1
                         for q in states)
-            if free(xy, targets.radius_m + 0.05) and far and apart:
+            if free(xy, targets.radius_m + _OI_PAD_M) and far and apart:
                 speed = rng.uniform(*targets.initial_speed_m_s)
                 heading = rng.uniform(-math.pi, math.pi)
                 states.append((float(xy[0]), float(xy[1]), float(speed * math.cos(heading)),
