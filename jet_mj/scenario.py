@@ -56,7 +56,7 @@ LIMITS: dict[str, tuple[float, float]] = {
     "arena.wall_thickness_m": (0.0, 2.0),
     "obstacles.center_m": (-25.0, 25.0),
     "obstacles.half_size_m": (0.0, 25.0),
-    "robots.count": (1, 16),
+    "robots.count": (1, 32),
     "robots.poses.theta": (-2 * math.pi, 2 * math.pi),
     "robots.min_spacing_m": (0.0, 50.0),
     "robots.max_speed_m_s": (0.0, 5.0),
@@ -229,7 +229,7 @@ class RobotsConfig:
 
     Attributes
     ----------
-    count : number of robots ``n``, in [1, 16].
+    count : number of robots ``n``, in [1, 32].
     poses : optional start poses (x m, y m, theta rad), inside the arena, theta in
         [-2 pi, 2 pi]; drawn when empty.
     min_spacing_m : minimum centre distance between drawn start poses, metres, in (0, 50].

@@ -240,6 +240,7 @@ def test_a_drawn_robot_keeps_clear_of_a_given_oi() -> None:
 
 EXTREMES = [
     ["arena.size_m=[50.0, 50.0]"],
+    ["robots.count=32", "robots.poses=[]", "arena.size_m=[20.0, 20.0]"],
     ["robots.max_speed_m_s=5.0", "targets.max_speed_m_s=5.0",
      "targets.initial_speed_m_s=[5.0, 5.0]"],
     ["sensor.range_m=50.0", "sensor.sigma_m=10.0"],
