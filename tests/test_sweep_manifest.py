@@ -109,6 +109,13 @@ def test_runs_without_a_manifest_are_not_reused(sweep: Path, tmp_path: Path,
     (out / MANIFEST_FILE).write_text('{"manifest_schema": 1, "dur')  # damaged
     assert _mc(out) == 2
     assert "manifest.json: damaged" in capsys.readouterr().err
+    manifest = json.loads((sweep / MANIFEST_FILE).read_text())
+    manifest["scenario_toml"] = manifest["scenario_toml"].replace("alpha = 0.35", "alpha = 5.0")
+    (out / MANIFEST_FILE).write_text(json.dumps(manifest))
+    assert _mc(out) == 2
+    err = capsys.readouterr().err
+    assert "its scenario does not load any more" in err and "planner.alpha" in err
+    assert err.count("\n") == 1
 
 
 @pytest.mark.parametrize(("args", "needle"), [

@@ -494,7 +494,11 @@ def check_manifest(out_dir: Path, new: dict[str, Any],
     for key in ("duration_s", "root_seed", "planners"):
         if old[key] != new[key]:
             raise ScenarioError(f"{prefix} {key} {old[key]!r}, not {new[key]!r}; {hint}")
-    stored = scenario_from_toml(str(old["scenario_toml"]), str(out_dir / MANIFEST_FILE))
+    try:
+        stored = scenario_from_toml(str(old["scenario_toml"]), str(out_dir / MANIFEST_FILE))
+    except ScenarioError as exc:
+        raise ScenarioError(f"{out_dir / MANIFEST_FILE}: its scenario does not load any "
+                            f"more ({exc}); {hint}") from None
     current = scenario_from_toml(new["scenario_toml"], "the sweep's scenario")
     diff = scenario_difference(stored, current)
     if diff is not None:
