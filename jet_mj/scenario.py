@@ -1182,9 +1182,12 @@ def resolve(scenario: Scenario, rng: np.random.Generator, max_tries: int = 10_00
     states = [tuple(st) for st in targets.states]
     if not states and targets.count:
         robot_xy = np.asarray(poses)[:, :2]
+        # Never inside a robot, whatever min_robot_distance_m (a solid OI there is refused).
+        keep_m = max(targets.min_robot_distance_m,
+                     margin + targets.radius_m if targets.solid else 0.0)
         for _ in range(max_tries):
             xy = rng.uniform([xmin, ymin], [xmax, ymax])
-            far = np.all(np.hypot(*(robot_xy - xy).T) >= targets.min_robot_distance_m)
+            far = np.all(np.hypot(*(robot_xy - xy).T) >= keep_m)
             apart = all(np.hypot(xy[0] - q[0], xy[1] - q[1]) >= 2 * targets.radius_m + 0.1
                         for q in states)
             if free(xy, targets.radius_m + _OI_PAD_M) and far and apart:

@@ -236,6 +236,13 @@ def test_a_drawn_robot_keeps_clear_of_a_given_oi() -> None:
         resolve(scenario_from_dict(table), np.random.default_rng(seed))
 
 
+def test_a_drawn_oi_keeps_clear_of_the_robots() -> None:
+    """Even with ``targets.min_robot_distance_m = 0`` a solid OI never starts inside a robot."""
+    table = apply_overrides(BASE, ["targets.min_robot_distance_m=0", "targets.count=5"])
+    for seed in range(100):
+        resolve(scenario_from_dict(table), np.random.default_rng(seed))
+
+
 # Extreme accepted values, run for real ------------------------------------------------
 
 EXTREMES = [
