@@ -8,6 +8,10 @@ command line turns it into exit code 2.
 The resolved scenario (robot poses and OI states drawn, overrides applied)
 is written back as TOML by :func:`dump_scenario`; loading that file gives an
 identical :class:`Scenario`, so a run can always be repeated.
+
+The numeric range of every field and the budgets over several fields, with
+:class:`ScenarioError` itself, are in :mod:`jet_mj.scenario_limits`; the text
+rules (nesting depth, writing values as TOML) in :mod:`jet_mj.scenario_toml`.
 """
 
 from __future__ import annotations
@@ -27,134 +31,23 @@ from typing import Any
 import numpy as np
 
 from jet_mj.paths import scenarios_dir
+from jet_mj.scenario_limits import (
+    LIMITS,
+    MAX_FAULTS,
+    MAX_HORIZON_STEPS,
+    MAX_PRIOR_COMPONENTS,
+    OI_PAD_M,
+    ScenarioError,
+    check_budgets,
+    check_extra_targets,
+    check_non_negative,
+    check_number,
+    check_positive,
+    fail,
+)
+from jet_mj.scenario_toml import MAX_NESTING, check_nesting, table_lines
 
 SCHEMA_VERSION = 1
-
-
-class ScenarioError(ValueError):
-    """A scenario field is missing, malformed or out of range.
-
-    The message names the field path (``planner.alpha``) and the bad value.
-    """
-
-
-def _fail(path: str, value: Any, why: str) -> typing.NoReturn:
-    raise ScenarioError(f"{path} = {value!r}: {why}")
-
-
-#: The accepted range of every numeric field, inclusive, by its path without
-#: indices (``faults[2].start_s`` is ``faults.start_s``). Each range is what a
-#: person would expect of a small indoor testbed, and together with the budgets
-#: below it keeps every accepted scenario to bounded time and memory (a 50 m
-#: arena is a 2500-cell prior lattice; a 1e6 m one would be 1e12). The section
-#: docstrings repeat them beside each field.
-LIMITS: dict[str, tuple[float, float]] = {
-    "duration_s": (0.0, 3600.0),
-    "seed": (0, 2**63 - 1),
-    "arena.size_m": (1.0, 50.0),
-    "arena.wall_height_m": (0.0, 5.0),
-    "arena.wall_thickness_m": (0.0, 2.0),
-    "obstacles.center_m": (-25.0, 25.0),
-    "obstacles.half_size_m": (0.0, 25.0),
-    "robots.count": (1, 32),
-    "robots.poses.theta": (-2 * math.pi, 2 * math.pi),
-    "robots.min_spacing_m": (0.0, 50.0),
-    "robots.max_speed_m_s": (0.0, 5.0),
-    "robots.wheel_radius_m": (0.005, 0.5),
-    "robots.track_width_m": (0.05, 2.0),
-    "robots.footprint_radius_m": (0.05, 2.0),
-    "robots.guard_clearance_m": (0.0, 2.0),
-    "robots.guard_braking_distance_m": (0.0, 10.0),
-    "targets.count": (0, 64),
-    "targets.initial_speed_m_s": (0.0, 5.0),
-    "targets.accel_noise_q": (0.0, 10.0),
-    "targets.max_speed_m_s": (0.0, 5.0),
-    "targets.radius_m": (0.01, 2.0),
-    "targets.min_robot_distance_m": (0.0, 50.0),
-    "sensor.range_m": (0.0, 50.0),
-    "sensor.fov_deg": (1.0, 360.0),
-    "sensor.sigma_m": (0.0, 10.0),
-    "sensor.noise_range_m": (0.0, 1.0),
-    "sensor.noise_range_per_m": (0.0, 1.0),
-    "sensor.noise_bearing_rad": (0.0, 1.0),
-    "sensor.clutter_rate": (0.0, 20.0),
-    "planner.dt_s": (0.0, 2.0),
-    "planner.horizon_s": (0.0, 60.0),
-    "planner.separation_m": (0.0, 50.0),
-    "planner.nbv_lookahead_m": (0.0, 50.0),
-    "planner.path_accel_limit_m_s2": (0.0, 50.0),
-    "planner.path_lateral_accel_limit_m_s2": (0.0, 50.0),
-    "physics.sim_dt_s": (1e-4, 0.02),
-    "physics.control_dt_s": (1e-4, 0.5),
-    "estimation.wheel_speed_noise_std_rad_s": (0.0, 10.0),
-    "estimation.fix_std_m": (0.0, 10.0),
-    "estimation.fix_rate_hz": (0.0, 100.0),
-    "estimation.slip_noise_xy_m2_s": (0.0, 1.0),
-    "estimation.slip_noise_theta_rad2_s": (0.0, 1.0),
-    "estimation.loss_threshold_m2": (0.0, 100.0),
-    "estimation.loss_timeout_s": (0.0, 3600.0),
-    "estimation.untracked_max_components": (1, 256),
-    "estimation.untracked_diffusion_m2_s": (0.0, 10.0),
-    "prior.exclusion_radius_m": (0.0, 50.0),
-    "prior.expected_count": (-1e6, 100.0),
-    "prior.components.weight": (0.0, 1e6),
-    "prior.components.mean_m": (-1e3, 1e3),
-    "prior.components.cov_m2": (1e-6, 1e4),
-    "faults.start_s": (0.0, 3600.0),
-    "faults.duration_s": (0.0, 1e6),
-    "faults.factor": (1.0, 100.0),
-    "faults.count": (1, 64),
-    "faults.bias_rad_s": (-100.0, 100.0),
-}
-
-#: Budgets over several fields: the number of planning steps (duration_s / dt_s),
-#: of MuJoCo steps (duration_s / sim_dt_s), the horizon's steps (horizon_s / dt_s),
-#: the prior's components, the OIs at once (targets.count and every
-#: extra_targets), the obstacles, and the false alarms per planning step
-#: (robots.count * sensor.clutter_rate).
-MAX_PLANNING_STEPS = 36_000
-MAX_PHYSICS_STEPS = 1_800_000
-MAX_HORIZON_STEPS = 100
-MAX_PRIOR_COMPONENTS = 256
-MAX_TARGETS_AT_ONCE = 64
-MAX_OBSTACLES = 64
-MAX_CLUTTER_PER_STEP = 100.0
-MAX_FAULTS = 64
-# The free floor an OI needs around it when placed (resolve, faults.entry_state).
-_OI_PAD_M = 0.05
-
-
-def _limits(path: str) -> tuple[float, float]:
-    return LIMITS.get(re.sub(r"\[\d+\]", "", path), (-math.inf, math.inf))
-
-
-def _check_number(path: str, value: Any, *, positive: bool = False,
-                  integer: bool = False) -> None:
-    """The one range check of the schema: ``value`` is a finite number (an integer if
-    ``integer``) within the :data:`LIMITS` of ``path``, and above 0 if ``positive``.
-    Fails with the path, the value and the range."""
-    lo, hi = _limits(path)
-    if integer:
-        if not (isinstance(value, int) and not isinstance(value, bool) and lo <= value <= hi):
-            _fail(path, value, f"must be an integer in [{lo}, {hi}]")
-        return
-    strict = positive and lo <= 0.0
-    lo = max(lo, 0.0) if positive else lo
-    ok = (isinstance(value, int | float) and not isinstance(value, bool)
-          and math.isfinite(value) and (value > lo if strict else value >= lo) and value <= hi)
-    if not ok:
-        _fail(path, value, f"must be a finite number in {'(' if strict else '['}{lo:g}, "
-              f"{hi:g}]")
-
-
-def _positive(path: str, value: float) -> None:
-    """Above 0, within :data:`LIMITS`."""
-    _check_number(path, value, positive=True)
-
-
-def _non_negative(path: str, value: float) -> None:
-    """At least 0 (the fields using it have a low limit of 0), within :data:`LIMITS`."""
-    _check_number(path, value)
 
 
 # ---------------------------------------------------------------------------
@@ -176,10 +69,10 @@ class Obstacle:
     half_size_m: tuple[float, float]
 
     def __post_init__(self) -> None:
-        _check_number("obstacles.center_m[0]", self.center_m[0])
-        _check_number("obstacles.center_m[1]", self.center_m[1])
-        _positive("obstacles.half_size_m[0]", self.half_size_m[0])
-        _positive("obstacles.half_size_m[1]", self.half_size_m[1])
+        check_number("obstacles.center_m[0]", self.center_m[0])
+        check_number("obstacles.center_m[1]", self.center_m[1])
+        check_positive("obstacles.half_size_m[0]", self.half_size_m[0])
+        check_positive("obstacles.half_size_m[1]", self.half_size_m[1])
 
     def contains(self, xy: np.ndarray, margin_m: float = 0.0) -> np.ndarray:
         """True where points ``xy`` (..., 2) lie inside the box grown by ``margin_m``."""
@@ -205,10 +98,10 @@ class ArenaConfig:
     wall_thickness_m: float = 0.1
 
     def __post_init__(self) -> None:
-        _positive("arena.size_m[0]", self.size_m[0])
-        _positive("arena.size_m[1]", self.size_m[1])
-        _positive("arena.wall_height_m", self.wall_height_m)
-        _positive("arena.wall_thickness_m", self.wall_thickness_m)
+        check_positive("arena.size_m[0]", self.size_m[0])
+        check_positive("arena.size_m[1]", self.size_m[1])
+        check_positive("arena.wall_height_m", self.wall_height_m)
+        check_positive("arena.wall_thickness_m", self.wall_thickness_m)
 
     @property
     def bounds(self) -> tuple[float, float, float, float]:
@@ -260,23 +153,23 @@ class RobotsConfig:
     guard_braking_distance_m: float = 0.2
 
     def __post_init__(self) -> None:
-        _check_number("robots.count", self.count, integer=True)
-        _positive("robots.min_spacing_m", self.min_spacing_m)
-        _positive("robots.max_speed_m_s", self.max_speed_m_s)
-        _positive("robots.wheel_radius_m", self.wheel_radius_m)
-        _positive("robots.track_width_m", self.track_width_m)
-        _positive("robots.footprint_radius_m", self.footprint_radius_m)
-        _non_negative("robots.guard_clearance_m", self.guard_clearance_m)
-        _positive("robots.guard_braking_distance_m", self.guard_braking_distance_m)
+        check_number("robots.count", self.count, integer=True)
+        check_positive("robots.min_spacing_m", self.min_spacing_m)
+        check_positive("robots.max_speed_m_s", self.max_speed_m_s)
+        check_positive("robots.wheel_radius_m", self.wheel_radius_m)
+        check_positive("robots.track_width_m", self.track_width_m)
+        check_positive("robots.footprint_radius_m", self.footprint_radius_m)
+        check_non_negative("robots.guard_clearance_m", self.guard_clearance_m)
+        check_positive("robots.guard_braking_distance_m", self.guard_braking_distance_m)
         if self.poses and len(self.poses) != self.count:
-            _fail("robots.poses", len(self.poses), f"gives {len(self.poses)} poses for "
-                  f"robots.count = {self.count}")
+            fail("robots.poses", len(self.poses), f"gives {len(self.poses)} poses for "
+                 f"robots.count = {self.count}")
         for k, pose in enumerate(self.poses):
             if len(pose) != 3 or not all(math.isfinite(v) for v in pose):
-                _fail(f"robots.poses[{k}]", list(pose), "must be [x_m, y_m, theta_rad], finite")
+                fail(f"robots.poses[{k}]", list(pose), "must be [x_m, y_m, theta_rad], finite")
             lo, hi = LIMITS["robots.poses.theta"]
             if not lo <= pose[2] <= hi:
-                _fail(f"robots.poses[{k}]", list(pose), "theta must lie in [-2 pi, 2 pi]")
+                fail(f"robots.poses[{k}]", list(pose), "theta must lie in [-2 pi, 2 pi]")
 
     @property
     def max_wheel_speed_rad_s(self) -> float:
@@ -333,28 +226,28 @@ class TargetsConfig:
     solid: bool = True
 
     def __post_init__(self) -> None:
-        _check_number("targets.count", self.count, integer=True)
+        check_number("targets.count", self.count, integer=True)
         lo, hi = self.initial_speed_m_s
-        _non_negative("targets.initial_speed_m_s[0]", lo)
-        _non_negative("targets.initial_speed_m_s[1]", hi)
+        check_non_negative("targets.initial_speed_m_s[0]", lo)
+        check_non_negative("targets.initial_speed_m_s[1]", hi)
         if lo > hi:
-            _fail("targets.initial_speed_m_s", [lo, hi], "min must not exceed max")
-        _non_negative("targets.accel_noise_q", self.accel_noise_q)
-        _positive("targets.max_speed_m_s", self.max_speed_m_s)
+            fail("targets.initial_speed_m_s", [lo, hi], "min must not exceed max")
+        check_non_negative("targets.accel_noise_q", self.accel_noise_q)
+        check_positive("targets.max_speed_m_s", self.max_speed_m_s)
         if hi > self.max_speed_m_s:
-            _fail("targets.initial_speed_m_s[1]", hi,
-                  f"exceeds targets.max_speed_m_s = {self.max_speed_m_s}")
-        _positive("targets.radius_m", self.radius_m)
-        _non_negative("targets.min_robot_distance_m", self.min_robot_distance_m)
+            fail("targets.initial_speed_m_s[1]", hi,
+                 f"exceeds targets.max_speed_m_s = {self.max_speed_m_s}")
+        check_positive("targets.radius_m", self.radius_m)
+        check_non_negative("targets.min_robot_distance_m", self.min_robot_distance_m)
         if self.states and len(self.states) != self.count:
-            _fail("targets.states", len(self.states), f"gives {len(self.states)} states for "
-                  f"targets.count = {self.count}")
+            fail("targets.states", len(self.states), f"gives {len(self.states)} states for "
+                 f"targets.count = {self.count}")
         for k, s in enumerate(self.states):
             if len(s) != 4 or not all(math.isfinite(v) for v in s):
-                _fail(f"targets.states[{k}]", list(s), "must be [px, py, vx, vy], finite")
+                fail(f"targets.states[{k}]", list(s), "must be [px, py, vx, vy], finite")
             if math.hypot(s[2], s[3]) > self.max_speed_m_s + 1e-9:
-                _fail(f"targets.states[{k}]", list(s),
-                      f"speed exceeds targets.max_speed_m_s = {self.max_speed_m_s}")
+                fail(f"targets.states[{k}]", list(s),
+                     f"speed exceeds targets.max_speed_m_s = {self.max_speed_m_s}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -385,14 +278,14 @@ class SensorConfig:
 
     def __post_init__(self) -> None:
         if self.preset not in SENSOR_PRESETS:
-            _fail("sensor.preset", self.preset, f"must be one of {sorted(SENSOR_PRESETS)}")
-        _positive("sensor.range_m", self.range_m)
-        _check_number("sensor.fov_deg", self.fov_deg)
-        _positive("sensor.sigma_m", self.sigma_m)
-        _non_negative("sensor.noise_range_m", self.noise_range_m)
-        _non_negative("sensor.noise_range_per_m", self.noise_range_per_m)
-        _non_negative("sensor.noise_bearing_rad", self.noise_bearing_rad)
-        _non_negative("sensor.clutter_rate", self.clutter_rate)
+            fail("sensor.preset", self.preset, f"must be one of {sorted(SENSOR_PRESETS)}")
+        check_positive("sensor.range_m", self.range_m)
+        check_number("sensor.fov_deg", self.fov_deg)
+        check_positive("sensor.sigma_m", self.sigma_m)
+        check_non_negative("sensor.noise_range_m", self.noise_range_m)
+        check_non_negative("sensor.noise_range_per_m", self.noise_range_per_m)
+        check_non_negative("sensor.noise_bearing_rad", self.noise_bearing_rad)
+        check_non_negative("sensor.clutter_rate", self.clutter_rate)
 
 
 SENSOR_PRESETS = ("paper", "forward-camera")
@@ -458,31 +351,31 @@ class PlannerConfig:
         if not _is_planner_spec(self.name):
             close = difflib.get_close_matches(self.name, PLANNERS, n=1)
             hint = f" (did you mean {close[0]!r}?)" if close else ""
-            _fail("planner.name", self.name, f"must be a planner name from {list(PLANNERS)}, "
-                  "an entry-point name or package.module:ClassName" + hint)
-        _positive("planner.dt_s", self.dt_s)
-        _positive("planner.horizon_s", self.horizon_s)
+            fail("planner.name", self.name, f"must be a planner name from {list(PLANNERS)}, "
+                 "an entry-point name or package.module:ClassName" + hint)
+        check_positive("planner.dt_s", self.dt_s)
+        check_positive("planner.horizon_s", self.horizon_s)
         ratio = self.horizon_s / self.dt_s
         if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
-            _fail("planner.horizon_s", self.horizon_s,
-                  f"must be a positive multiple of planner.dt_s = {self.dt_s}")
+            fail("planner.horizon_s", self.horizon_s,
+                 f"must be a positive multiple of planner.dt_s = {self.dt_s}")
         if round(ratio) > MAX_HORIZON_STEPS:
-            _fail("planner.horizon_s", self.horizon_s,
-                  f"is {round(ratio)} steps of planner.dt_s = {self.dt_s}, more than "
-                  f"{MAX_HORIZON_STEPS}")
+            fail("planner.horizon_s", self.horizon_s,
+                 f"is {round(ratio)} steps of planner.dt_s = {self.dt_s}, more than "
+                 f"{MAX_HORIZON_STEPS}")
         if not (isinstance(self.alpha, int | float) and 0.0 < self.alpha < 1.0):
-            _fail("planner.alpha", self.alpha, "must lie in the open interval (0, 1)")
-        _positive("planner.separation_m", self.separation_m)
+            fail("planner.alpha", self.alpha, "must lie in the open interval (0, 1)")
+        check_positive("planner.separation_m", self.separation_m)
         if not (isinstance(self.chance_margin, int | float)
                 and 0.0 <= self.chance_margin < 1.0):
-            _fail("planner.chance_margin", self.chance_margin, "must lie in [0, 1)")
-        _non_negative("planner.nbv_lookahead_m", self.nbv_lookahead_m)
-        _non_negative("planner.path_accel_limit_m_s2", self.path_accel_limit_m_s2)
-        _non_negative("planner.path_lateral_accel_limit_m_s2",
-                      self.path_lateral_accel_limit_m_s2)
+            fail("planner.chance_margin", self.chance_margin, "must lie in [0, 1)")
+        check_non_negative("planner.nbv_lookahead_m", self.nbv_lookahead_m)
+        check_non_negative("planner.path_accel_limit_m_s2", self.path_accel_limit_m_s2)
+        check_non_negative("planner.path_lateral_accel_limit_m_s2",
+                           self.path_lateral_accel_limit_m_s2)
         if self.assignment_cost not in ASSIGNMENT_COSTS:
-            _fail("planner.assignment_cost", self.assignment_cost,
-                  f"choose from {list(ASSIGNMENT_COSTS)}")
+            fail("planner.assignment_cost", self.assignment_cost,
+                 f"choose from {list(ASSIGNMENT_COSTS)}")
 
     @property
     def horizon_steps(self) -> int:
@@ -521,12 +414,12 @@ class PhysicsConfig:
     control_dt_s: float = 0.02
 
     def __post_init__(self) -> None:
-        _positive("physics.sim_dt_s", self.sim_dt_s)
-        _positive("physics.control_dt_s", self.control_dt_s)
+        check_positive("physics.sim_dt_s", self.sim_dt_s)
+        check_positive("physics.control_dt_s", self.control_dt_s)
         ratio = self.control_dt_s / self.sim_dt_s
         if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
-            _fail("physics.control_dt_s", self.control_dt_s,
-                  f"must be a positive multiple of physics.sim_dt_s = {self.sim_dt_s}")
+            fail("physics.control_dt_s", self.control_dt_s,
+                 f"must be a positive multiple of physics.sim_dt_s = {self.sim_dt_s}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -568,16 +461,16 @@ class EstimationConfig:
     track_walls: bool = True
 
     def __post_init__(self) -> None:
-        _positive("estimation.wheel_speed_noise_std_rad_s", self.wheel_speed_noise_std_rad_s)
-        _positive("estimation.fix_std_m", self.fix_std_m)
-        _non_negative("estimation.fix_rate_hz", self.fix_rate_hz)
-        _non_negative("estimation.slip_noise_xy_m2_s", self.slip_noise_xy_m2_s)
-        _non_negative("estimation.slip_noise_theta_rad2_s", self.slip_noise_theta_rad2_s)
-        _positive("estimation.loss_threshold_m2", self.loss_threshold_m2)
-        _positive("estimation.loss_timeout_s", self.loss_timeout_s)
-        _check_number("estimation.untracked_max_components", self.untracked_max_components,
-                      integer=True)
-        _non_negative("estimation.untracked_diffusion_m2_s", self.untracked_diffusion_m2_s)
+        check_positive("estimation.wheel_speed_noise_std_rad_s", self.wheel_speed_noise_std_rad_s)
+        check_positive("estimation.fix_std_m", self.fix_std_m)
+        check_non_negative("estimation.fix_rate_hz", self.fix_rate_hz)
+        check_non_negative("estimation.slip_noise_xy_m2_s", self.slip_noise_xy_m2_s)
+        check_non_negative("estimation.slip_noise_theta_rad2_s", self.slip_noise_theta_rad2_s)
+        check_positive("estimation.loss_threshold_m2", self.loss_threshold_m2)
+        check_positive("estimation.loss_timeout_s", self.loss_timeout_s)
+        check_number("estimation.untracked_max_components", self.untracked_max_components,
+                     integer=True)
+        check_non_negative("estimation.untracked_diffusion_m2_s", self.untracked_diffusion_m2_s)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -596,16 +489,16 @@ class PriorComponent:
     cov_m2: tuple[tuple[float, float], tuple[float, float]]
 
     def __post_init__(self) -> None:
-        _positive("prior.components.weight", self.weight)
-        _check_number("prior.components.mean_m[0]", self.mean_m[0])
-        _check_number("prior.components.mean_m[1]", self.mean_m[1])
+        check_positive("prior.components.weight", self.weight)
+        check_number("prior.components.mean_m[0]", self.mean_m[0])
+        check_number("prior.components.mean_m[1]", self.mean_m[1])
         cov = np.asarray(self.cov_m2, dtype=float)
         lo, hi = LIMITS["prior.components.cov_m2"]
         if cov.shape != (2, 2) or not np.all(np.abs(cov) <= hi) or \
                 not np.allclose(cov, cov.T) or np.any(np.linalg.eigvalsh(cov) < lo):
-            _fail("prior.components.cov_m2", [list(r) for r in self.cov_m2],
-                  f"must be a symmetric positive definite 2x2 matrix with eigenvalues in "
-                  f"[{lo:g}, {hi:g}] m^2")
+            fail("prior.components.cov_m2", [list(r) for r in self.cov_m2],
+                 f"must be a symmetric positive definite 2x2 matrix with eigenvalues in "
+                 f"[{lo:g}, {hi:g}] m^2")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -634,19 +527,19 @@ class PriorConfig:
 
     def __post_init__(self) -> None:
         if self.kind not in ("uniform", "mixture"):
-            _fail("prior.kind", self.kind, "must be 'uniform' or 'mixture'")
-        _non_negative("prior.exclusion_radius_m", self.exclusion_radius_m)
-        _check_number("prior.expected_count", self.expected_count)
+            fail("prior.kind", self.kind, "must be 'uniform' or 'mixture'")
+        check_non_negative("prior.exclusion_radius_m", self.exclusion_radius_m)
+        check_number("prior.expected_count", self.expected_count)
         if len(self.components) > MAX_PRIOR_COMPONENTS:
-            _fail("prior.components", len(self.components),
-                  f"at most {MAX_PRIOR_COMPONENTS} components")
+            fail("prior.components", len(self.components),
+                 f"at most {MAX_PRIOR_COMPONENTS} components")
         if not (0.0 < self.uniform_weight <= 1.0):
-            _fail("prior.uniform_weight", self.uniform_weight, "must lie in (0, 1]")
+            fail("prior.uniform_weight", self.uniform_weight, "must lie in (0, 1]")
         if self.kind == "uniform" and self.components and self.uniform_weight == 1.0:
-            _fail("prior.uniform_weight", self.uniform_weight,
-                  "must be below 1 when prior.components are given with kind = 'uniform'")
+            fail("prior.uniform_weight", self.uniform_weight,
+                 "must be below 1 when prior.components are given with kind = 'uniform'")
         if self.kind == "mixture" and not self.components:
-            _fail("prior.components", [], "prior.kind = 'mixture' needs at least one component")
+            fail("prior.components", [], "prior.kind = 'mixture' needs at least one component")
 
 
 FAULT_KINDS: dict[str, tuple[str, ...]] = {
@@ -779,40 +672,40 @@ def _convert(value: Any, hint: Any, path: str) -> Any:
     origin = typing.get_origin(hint)
     if dataclasses.is_dataclass(hint):
         if not isinstance(value, Mapping):
-            _fail(path, value, "must be a table")
+            fail(path, value, "must be a table")
         return _build(hint, value, path)
     if origin is tuple:
         args = typing.get_args(hint)
         if not isinstance(value, list | tuple):
-            _fail(path, value, f"must be an array, not {type(value).__name__}")
+            fail(path, value, f"must be an array, not {type(value).__name__}")
         if len(args) == 2 and args[1] is Ellipsis:
             return tuple(_convert(v, args[0], f"{path}[{k}]") for k, v in enumerate(value))
         if len(value) != len(args):
-            _fail(path, list(value), f"must have exactly {len(args)} entries")
+            fail(path, list(value), f"must have exactly {len(args)} entries")
         return tuple(_convert(v, a, f"{path}[{k}]") for k, (v, a) in
                      enumerate(zip(value, args, strict=True)))
     if origin in (typing.Union, types.UnionType):
         raise TypeError(f"unsupported union hint at {path}")  # not used in the schema
     if hint is bool:
         if not isinstance(value, bool):
-            _fail(path, value, "must be true or false")
+            fail(path, value, "must be true or false")
         return value
     if hint is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            _fail(path, value, "must be an integer")
+            fail(path, value, "must be an integer")
         return value
     if hint is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
-            _fail(path, value, "must be a number")
+            fail(path, value, "must be a number")
         if not math.isfinite(value):
-            _fail(path, value, "must be finite")
+            fail(path, value, "must be finite")
         return float(value)
     if hint is str:
         if not isinstance(value, str):
-            _fail(path, value, "must be a string")
+            fail(path, value, "must be a string")
         if any(0xD800 <= ord(c) <= 0xDFFF for c in value):
-            _fail(path, value, "must be Unicode text (it holds a lone surrogate, as from "
-                  "bytes that are not UTF-8)")
+            fail(path, value, "must be Unicode text (it holds a lone surrogate, as from "
+                 "bytes that are not UTF-8)")
         return value
     raise TypeError(f"unsupported type hint {hint!r} at {path}")
 
@@ -846,113 +739,60 @@ def _check_consistency(s: Scenario) -> None:
     """Checks that span sections."""
     n, m = s.robots.count, s.targets.count
     if m > n and not s.targets.allow_more_than_robots:
-        _fail("targets.count", m, f"exceeds robots.count = {n}: the paper's assignment needs "
-              "m <= n (set targets.allow_more_than_robots = true to run outside the guarantee)")
+        fail("targets.count", m, f"exceeds robots.count = {n}: the paper's assignment needs "
+             "m <= n (set targets.allow_more_than_robots = true to run outside the guarantee)")
     steps = s.planner.dt_s / s.physics.control_dt_s
     if abs(steps - round(steps)) > 1e-6 or steps < 1 - 1e-9:
-        _fail("planner.dt_s", s.planner.dt_s,
-              f"must be a multiple of physics.control_dt_s = {s.physics.control_dt_s}")
-    _positive("duration_s", s.duration_s)
-    _check_number("seed", s.seed, integer=True)
-    _check_budgets(s)
+        fail("planner.dt_s", s.planner.dt_s,
+             f"must be a multiple of physics.control_dt_s = {s.physics.control_dt_s}")
+    check_positive("duration_s", s.duration_s)
+    check_number("seed", s.seed, integer=True)
+    check_budgets(s)
     margin = s.robots.footprint_radius_m
     for k, ob in enumerate(s.obstacles):
         lo = np.asarray(ob.center_m) - ob.half_size_m
         hi = np.asarray(ob.center_m) + ob.half_size_m
         xmin, xmax, ymin, ymax = s.arena.bounds
         if lo[0] < xmin or lo[1] < ymin or hi[0] > xmax or hi[1] > ymax:
-            _fail(f"obstacles[{k}].center_m", list(ob.center_m), "obstacle leaves the arena")
+            fail(f"obstacles[{k}].center_m", list(ob.center_m), "obstacle leaves the arena")
     poses = np.asarray(s.robots.poses, dtype=float).reshape(-1, 3)
     for k, p in enumerate(poses):
         where = f"robots.poses[{k}]"
         if not s.arena.contains(p[:2], margin):
-            _fail(where, p.tolist(), f"is outside the arena (or within the robot footprint "
-                  f"{margin} m of a wall)")
+            fail(where, p.tolist(), f"is outside the arena (or within the robot footprint "
+                 f"{margin} m of a wall)")
         for j, ob in enumerate(s.obstacles):
             if ob.contains(p[:2], margin):
-                _fail(where, p.tolist(), f"is inside obstacles[{j}] (with the footprint margin)")
+                fail(where, p.tolist(), f"is inside obstacles[{j}] (with the footprint margin)")
     for a in range(len(poses)):
         for b in range(a + 1, len(poses)):
             d = float(np.hypot(*(poses[a, :2] - poses[b, :2])))
             if d < 2 * margin:
-                _fail(f"robots.poses[{b}]", poses[b].tolist(),
-                      f"is {d:.3f} m from robots.poses[{a}], closer than two footprint radii "
-                      f"({2 * margin} m)")
+                fail(f"robots.poses[{b}]", poses[b].tolist(),
+                     f"is {d:.3f} m from robots.poses[{a}], closer than two footprint radii "
+                     f"({2 * margin} m)")
     states = np.asarray(s.targets.states, dtype=float).reshape(-1, 4)
     radius = s.targets.radius_m
     for k, st in enumerate(states):
         where = f"targets.states[{k}]"
         if not s.arena.contains(st[:2], radius):
-            _fail(where, st.tolist(), "is outside the arena")
+            fail(where, st.tolist(), "is outside the arena")
         for j, ob in enumerate(s.obstacles):
             if ob.contains(st[:2], radius):
-                _fail(where, st.tolist(), f"is inside obstacles[{j}]")
+                fail(where, st.tolist(), f"is inside obstacles[{j}]")
         for j in range(k):
             d = float(np.hypot(*(st[:2] - states[j, :2])))
             if d < 2 * radius:
-                _fail(where, st.tolist(), f"is {d:.3f} m from targets.states[{j}], closer than "
-                      f"two OI radii ({2 * radius} m)")
+                fail(where, st.tolist(), f"is {d:.3f} m from targets.states[{j}], closer than "
+                     f"two OI radii ({2 * radius} m)")
         if s.targets.solid:
             for j, p in enumerate(poses):
                 d = float(np.hypot(*(st[:2] - p[:2])))
                 if d < radius + margin:
-                    _fail(where, st.tolist(), f"is {d:.3f} m from robots.poses[{j}]: inside "
-                          f"the robot (radius {radius} m + footprint {margin} m)")
+                    fail(where, st.tolist(), f"is {d:.3f} m from robots.poses[{j}]: inside "
+                         f"the robot (radius {radius} m + footprint {margin} m)")
     _check_exclusion(s, poses)
     _check_faults(s)
-
-
-def _check_budgets(s: Scenario) -> None:
-    """The budgets of :data:`MAX_PLANNING_STEPS` and the others: every accepted scenario
-    runs to its end in bounded time and memory."""
-    dt = s.planner.dt_s
-    if s.duration_s < dt - 1e-9:
-        _fail("duration_s", s.duration_s, f"is shorter than planner.dt_s = {dt}: no planning "
-              "step would run")
-    if s.duration_s / dt > MAX_PLANNING_STEPS:
-        _fail("duration_s", s.duration_s, f"is {s.duration_s / dt:.0f} steps of planner.dt_s "
-              f"= {dt}, more than {MAX_PLANNING_STEPS}")
-    physics_steps = s.duration_s / s.physics.sim_dt_s
-    if physics_steps > MAX_PHYSICS_STEPS:
-        _fail("duration_s", s.duration_s, f"with physics.sim_dt_s = {s.physics.sim_dt_s} is "
-              f"{physics_steps:.0f} MuJoCo steps, more than {MAX_PHYSICS_STEPS}")
-    if len(s.obstacles) > MAX_OBSTACLES:
-        _fail("obstacles", len(s.obstacles), f"at most {MAX_OBSTACLES} obstacles")
-    clutter = s.robots.count * s.sensor.clutter_rate
-    if clutter > MAX_CLUTTER_PER_STEP:
-        _fail("sensor.clutter_rate", s.sensor.clutter_rate,
-              f"gives {clutter:g} false alarms per step over robots.count = {s.robots.count}, "
-              f"more than {MAX_CLUTTER_PER_STEP:g}")
-    t = s.targets
-    half = min(s.arena.size_m) / 2.0
-    if t.count and t.radius_m + _OI_PAD_M >= half:
-        _fail("targets.radius_m", t.radius_m, f"leaves no room for an OI in the arena "
-              f"(half the smaller side is {half:g} m)")
-
-
-def _check_extra_targets(s: Scenario) -> None:
-    """``extra_targets`` enter mid-run (:meth:`jet_mj.faults.FaultSchedule.entry_state`),
-    so they must fit for sure: at most :data:`MAX_TARGETS_AT_ONCE` OIs at once, and the
-    floor their centres may take is at least twice what the other OIs and the robots
-    keep from a new one (then each random try succeeds with probability above 1/2)."""
-    t = s.targets
-    extras = [(k, f) for k, f in enumerate(s.faults) if f.kind == "extra_targets"]
-    if not extras:
-        return
-    at_once = t.count + sum(f.count for _, f in extras)
-    where, value = f"faults[{extras[-1][0]}].count", extras[-1][1].count
-    if at_once > MAX_TARGETS_AT_ONCE:
-        _fail(where, value, f"makes {at_once} OIs at once, more than {MAX_TARGETS_AT_ONCE}")
-    pad = t.radius_m + _OI_PAD_M
-    width, height = s.arena.size_m
-    floor = max(0.0, width - 2 * pad) * max(0.0, height - 2 * pad)
-    floor -= sum(4 * (ob.half_size_m[0] + pad) * (ob.half_size_m[1] + pad) for ob in s.obstacles)
-    kept = (at_once - 1) * math.pi * (2 * pad) ** 2 + \
-        s.robots.count * math.pi * (s.robots.footprint_radius_m + pad) ** 2
-    if kept > floor / 2.0:
-        _fail(where, value, f"{at_once} OIs of targets.radius_m = {t.radius_m} and "
-              f"{s.robots.count} robots do not fit: they keep {kept:.1f} m^2 of the "
-              f"{max(floor, 0.0):.1f} m^2 an OI may enter, more than half")
 
 
 def _check_exclusion(s: Scenario, poses: np.ndarray) -> None:
@@ -969,8 +809,8 @@ def _check_exclusion(s: Scenario, poses: np.ndarray) -> None:
     cells = np.stack(np.meshgrid(gx, gy, indexing="ij"), -1).reshape(-1, 2)
     d = np.linalg.norm(cells[:, None] - poses[None, :, :2], axis=-1)
     if not np.any(np.all(d >= p.exclusion_radius_m, axis=1)):
-        _fail("prior.exclusion_radius_m", p.exclusion_radius_m,
-              "excludes the whole arena around the start poses: no prior mass is left")
+        fail("prior.exclusion_radius_m", p.exclusion_radius_m,
+             "excludes the whole arena around the start poses: no prior mass is left")
 
 
 def _check_faults(s: Scenario) -> None:
@@ -978,75 +818,51 @@ def _check_faults(s: Scenario) -> None:
     n, m = s.robots.count, s.targets.count
     defaults = FaultConfig()
     if len(s.faults) > MAX_FAULTS:
-        _fail("faults", len(s.faults), f"at most {MAX_FAULTS} faults")
+        fail("faults", len(s.faults), f"at most {MAX_FAULTS} faults")
     for k, f in enumerate(s.faults):
         where = f"faults[{k}]"
         if f.kind not in FAULT_KINDS:
             close = difflib.get_close_matches(f.kind, list(FAULT_KINDS), n=1)
             hint = f" (did you mean {close[0]!r}?)" if close else ""
-            _fail(f"{where}.kind", f.kind, f"must be one of {list(FAULT_KINDS)}" + hint)
-        _non_negative(f"{where}.start_s", f.start_s)
-        _positive(f"{where}.duration_s", f.duration_s)
+            fail(f"{where}.kind", f.kind, f"must be one of {list(FAULT_KINDS)}" + hint)
+        check_non_negative(f"{where}.start_s", f.start_s)
+        check_positive(f"{where}.duration_s", f.duration_s)
         own = FAULT_KINDS[f.kind]
         for name in ("robot", "target", "factor", "mode", "channel", "solver", "count",
                      "bias_rad_s"):
             if name not in own and getattr(f, name) != getattr(defaults, name):
-                _fail(f"{where}.{name}", getattr(f, name),
-                      f"not used by kind {f.kind!r} (its fields: {list(own)})")
+                fail(f"{where}.{name}", getattr(f, name),
+                     f"not used by kind {f.kind!r} (its fields: {list(own)})")
         if "robot" in own:
             all_ok = f.kind in ("measurement_corruption", "fix_loss")
             lo = FAULT_ALL_ROBOTS if all_ok else 0
             if not lo <= f.robot < n:
                 span = "-1 (all) or " if all_ok else ""
-                _fail(f"{where}.robot", f.robot,
-                      f"must be {span}a robot index in [0, {n}) (robots.count = {n})")
+                fail(f"{where}.robot", f.robot,
+                     f"must be {span}a robot index in [0, {n}) (robots.count = {n})")
         if f.kind == "target_burst":
             if not 0 <= f.target < m:
-                _fail(f"{where}.target", f.target,
-                      f"must be an OI index in [0, {m}) (targets.count = {m})")
+                fail(f"{where}.target", f.target,
+                     f"must be an OI index in [0, {m}) (targets.count = {m})")
             if not (math.isfinite(f.factor) and 1.0 < f.factor <= LIMITS["faults.factor"][1]):
-                _fail(f"{where}.factor", f.factor,
-                      f"must be a finite number in (1, {LIMITS['faults.factor'][1]:g}]")
+                fail(f"{where}.factor", f.factor,
+                     f"must be a finite number in (1, {LIMITS['faults.factor'][1]:g}]")
         if f.kind == "measurement_corruption":
             if f.mode not in ("nan", "inf", "outlier"):
-                _fail(f"{where}.mode", f.mode, "must be 'nan', 'inf' or 'outlier'")
+                fail(f"{where}.mode", f.mode, "must be 'nan', 'inf' or 'outlier'")
             if f.channel not in ("detections", "fixes", "both"):
-                _fail(f"{where}.channel", f.channel,
-                      "must be 'detections', 'fixes' or 'both'")
+                fail(f"{where}.channel", f.channel,
+                     "must be 'detections', 'fixes' or 'both'")
         if f.kind == "solver_failure" and f.solver not in ("path", "nbv", "both"):
-            _fail(f"{where}.solver", f.solver, "must be 'path', 'nbv' or 'both'")
+            fail(f"{where}.solver", f.solver, "must be 'path', 'nbv' or 'both'")
         if f.kind == "extra_targets":
-            _check_number(f"{where}.count", f.count, integer=True)
+            check_number(f"{where}.count", f.count, integer=True)
         if f.kind == "odometry_bias":
-            _check_number(f"{where}.bias_rad_s[0]", f.bias_rad_s[0])
-            _check_number(f"{where}.bias_rad_s[1]", f.bias_rad_s[1])
+            check_number(f"{where}.bias_rad_s[0]", f.bias_rad_s[0])
+            check_number(f"{where}.bias_rad_s[1]", f.bias_rad_s[1])
             if not any(f.bias_rad_s):
-                _fail(f"{where}.bias_rad_s", list(f.bias_rad_s), "must not be all zero")
-    _check_extra_targets(s)
-
-#: A scenario table or ``--set`` value nesting deeper than this is refused (the
-#: schema's deepest field, ``prior.components[k].cov_m2[i][j]``, is 5 levels down).
-MAX_NESTING = 16
-
-
-def _nesting(obj: Any) -> int:
-    """How deeply ``obj`` nests tables and arrays (iterative: any depth is safe)."""
-    deepest, stack = 0, [(obj, 1)]
-    while stack:
-        item, level = stack.pop()
-        if isinstance(item, Mapping | list | tuple):
-            deepest = max(deepest, level)
-            if level <= MAX_NESTING:
-                stack.extend((v, level + 1) for v in
-                             (item.values() if isinstance(item, Mapping) else item))
-    return deepest
-
-
-def _check_nesting(where: str, obj: Any) -> None:
-    if _nesting(obj) > MAX_NESTING:
-        raise ScenarioError(f"{where}: tables and arrays nested deeper than {MAX_NESTING} "
-                            "levels")
-
+                fail(f"{where}.bias_rad_s", list(f.bias_rad_s), "must not be all zero")
+    check_extra_targets(s)
 
 def parse_override(text: str) -> tuple[list[str], Any]:
     """Parse ``--set key.path=value``; the value is read as a TOML value, else a string."""
@@ -1065,7 +881,7 @@ def parse_override(text: str) -> tuple[list[str], Any]:
         value = raw
     except RecursionError:
         raise ScenarioError(f"--set {key}: value nested too deeply") from None
-    _check_nesting(f"--set {key}", value)
+    check_nesting(f"--set {key}", value)
     return key.split("."), value
 
 
@@ -1073,7 +889,7 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
     """Return a copy of ``data`` with each ``KEY=VALUE`` override applied."""
     import copy
 
-    _check_nesting("scenario", data)  # deepcopy recurses
+    check_nesting("scenario", data)  # deepcopy recurses
     out = copy.deepcopy(data)
     for text in overrides:
         parts, value = parse_override(text)
@@ -1120,7 +936,7 @@ def read_scenario_table(name_or_path: str) -> dict[str, Any]:
         raise ScenarioError(f"{path}: TOML syntax error: {exc}") from None
     except RecursionError:
         raise ScenarioError(f"{path}: tables and arrays nested too deeply") from None
-    _check_nesting(str(path), table)
+    check_nesting(str(path), table)
     return table
 
 
@@ -1174,8 +990,8 @@ def resolve(scenario: Scenario, rng: np.random.Generator, max_tries: int = 10_00
                 if len(placed) == robots.count:
                     break
         if len(placed) < robots.count:
-            _fail("robots.min_spacing_m", robots.min_spacing_m,
-                  f"cannot place {robots.count} robots this far apart in the free arena")
+            fail("robots.min_spacing_m", robots.min_spacing_m,
+                 f"cannot place {robots.count} robots this far apart in the free arena")
         poses = [(float(p[0]), float(p[1]), float(rng.uniform(-math.pi, math.pi)))
                  for p in placed]
 
@@ -1190,7 +1006,7 @@ def resolve(scenario: Scenario, rng: np.random.Generator, max_tries: int = 10_00
             far = np.all(np.hypot(*(robot_xy - xy).T) >= keep_m)
             apart = all(np.hypot(xy[0] - q[0], xy[1] - q[1]) >= 2 * targets.radius_m + 0.1
                         for q in states)
-            if free(xy, targets.radius_m + _OI_PAD_M) and far and apart:
+            if free(xy, targets.radius_m + OI_PAD_M) and far and apart:
                 speed = rng.uniform(*targets.initial_speed_m_s)
                 heading = rng.uniform(-math.pi, math.pi)
                 states.append((float(xy[0]), float(xy[1]), float(speed * math.cos(heading)),
@@ -1198,8 +1014,8 @@ def resolve(scenario: Scenario, rng: np.random.Generator, max_tries: int = 10_00
                 if len(states) == targets.count:
                     break
         if len(states) < targets.count:
-            _fail("targets.min_robot_distance_m", targets.min_robot_distance_m,
-                  f"cannot place {targets.count} OIs this far from the robots")
+            fail("targets.min_robot_distance_m", targets.min_robot_distance_m,
+                 f"cannot place {targets.count} OIs this far from the robots")
     resolved = dataclasses.replace(
         s,
         robots=dataclasses.replace(robots, poses=tuple(poses)),
@@ -1212,50 +1028,6 @@ def resolve(scenario: Scenario, rng: np.random.Generator, max_tries: int = 10_00
 # ---------------------------------------------------------------------------
 # Dumping: the resolved scenario as TOML, which loads back to the same object
 # ---------------------------------------------------------------------------
-
-
-# TOML basic strings: the short escapes, and \uXXXX for every other control character.
-_TOML_ESCAPES = {'"': '\\"', "\\": "\\\\", "\b": "\\b", "\t": "\\t", "\n": "\\n",
-                 "\f": "\\f", "\r": "\\r"}
-
-
-def _toml_string(text: str) -> str:
-    """``text`` as a TOML basic string: quote, backslash and every control character
-    (U+0000 to U+001F, U+007F) escaped, so that any text loads back as it was."""
-    out = []
-    for c in text:
-        if c in _TOML_ESCAPES:
-            out.append(_TOML_ESCAPES[c])
-        elif ord(c) < 0x20 or ord(c) == 0x7F:
-            out.append(f"\\u{ord(c):04X}")
-        else:
-            out.append(c)
-    return '"' + "".join(out) + '"'
-
-
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        return repr(value)  # shortest round-trip representation
-    if isinstance(value, str):
-        return _toml_string(value)
-    if isinstance(value, tuple | list):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise TypeError(f"cannot write {value!r} as TOML")
-
-
-def _table_lines(obj: Any) -> list[str]:
-    lines = []
-    for f in dataclasses.fields(obj):
-        value = getattr(obj, f.name)
-        if dataclasses.is_dataclass(value) or (
-                isinstance(value, tuple) and value and dataclasses.is_dataclass(value[0])):
-            continue
-        lines.append(f"{f.name} = {_toml_value(value)}")
-    return lines
 
 
 def to_dict(scenario: Scenario) -> dict[str, Any]:
@@ -1293,24 +1065,24 @@ def scenario_from_toml(text: str, where: str) -> Scenario:
         raise ScenarioError(f"{where}: TOML syntax error: {exc}") from None
     except RecursionError:
         raise ScenarioError(f"{where}: tables and arrays nested too deeply") from None
-    _check_nesting(where, table)
+    check_nesting(where, table)
     return scenario_from_dict(table)
 
 
 def dump_scenario(scenario: Scenario) -> str:
     """TOML text for ``scenario``; :func:`scenario_from_dict` of it gives it back."""
     lines = [f"# jet-mj scenario (schema {SCHEMA_VERSION})"]
-    lines += _table_lines(scenario)
+    lines += table_lines(scenario)
     for section in _SECTION_TYPES:
         sub = getattr(scenario, section)
-        lines += ["", f"[{section}]"] + _table_lines(sub)
+        lines += ["", f"[{section}]"] + table_lines(sub)
         if section == "prior":
             for comp in sub.components:
-                lines += ["", "[[prior.components]]"] + _table_lines(comp)
+                lines += ["", "[[prior.components]]"] + table_lines(comp)
     for ob in scenario.obstacles:
-        lines += ["", "[[obstacles]]"] + _table_lines(ob)
+        lines += ["", "[[obstacles]]"] + table_lines(ob)
     for fault in scenario.faults:
         own = ("kind", "start_s", "duration_s", *FAULT_KINDS.get(fault.kind, ()))
-        lines += ["", "[[faults]]"] + [line for line in _table_lines(fault)
+        lines += ["", "[[faults]]"] + [line for line in table_lines(fault)
                                        if line.split(" = ", 1)[0] in own]
     return "\n".join(lines) + "\n"

@@ -1,6 +1,6 @@
 """Physical plausibility: every numeric field has bounds, and budgets keep runs finite.
 
-:data:`jet_mj.scenario.LIMITS` gives each numeric field the range a person would
+:data:`jet_mj.scenario_limits.LIMITS` gives each numeric field the range a person would
 expect (documented beside the field); budgets bound the planning and MuJoCo
 steps, the horizon's steps, the prior's components, the OIs at once and the
 clutter per step. So every accepted scenario runs to its end in bounded time
@@ -34,13 +34,13 @@ from hypothesis import strategies as st
 
 from jet_mj.cli import main
 from jet_mj.scenario import (
-    LIMITS,
     ScenarioError,
     apply_overrides,
     read_scenario_table,
     resolve,
     scenario_from_dict,
 )
+from jet_mj.scenario_limits import LIMITS
 
 BASE = read_scenario_table("paper-multi")
 INTEGER_FIELDS = {"seed", "robots.count", "targets.count",

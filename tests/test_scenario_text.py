@@ -1,7 +1,7 @@
 """Scenario text: encodings, nesting, and the resolved scenario.toml round trip.
 
 - A scenario file that is not UTF-8 is exit 2 naming the file.
-- Tables or arrays nested deeper than :data:`jet_mj.scenario.MAX_NESTING`, in a
+- Tables or arrays nested deeper than :data:`jet_mj.scenario_toml.MAX_NESTING`, in a
   file or a ``--set`` value, are exit 2 (never a ``RecursionError``, also not
   from the copy ``apply_overrides`` makes).
 - :func:`jet_mj.scenario.dump_scenario` escapes every control character, so
@@ -24,7 +24,6 @@ from test_cli_errors import VALID
 from jet_mj.atomic_io import write_text_atomic
 from jet_mj.cli import main
 from jet_mj.scenario import (
-    MAX_NESTING,
     Scenario,
     ScenarioError,
     apply_overrides,
@@ -32,6 +31,7 @@ from jet_mj.scenario import (
     load_scenario,
     scenario_from_dict,
 )
+from jet_mj.scenario_toml import MAX_NESTING
 
 
 def _cli(args: list[str]) -> tuple[int, str]:
