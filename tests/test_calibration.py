@@ -10,7 +10,8 @@ import pytest
 import jet_mj.experiments.calibration as calibration
 from jet_mj.cli import main
 from jet_mj.experiments.calibration import alpha_for, check_levels, level_dir_name
-from jet_mj.experiments.montecarlo import RUNS_FILE, read_runs, wilson_interval
+from jet_mj.experiments.montecarlo import wilson_interval
+from jet_mj.experiments.run_lines import RUNS_FILE, read_runs
 from jet_mj.scenario import ScenarioError, load_scenario
 
 # paper-single: its OI starts tracked, so a 4 s run has horizon checks at t = 2 s.

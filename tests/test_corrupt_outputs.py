@@ -19,7 +19,8 @@ from pathlib import Path
 import pytest
 
 from jet_mj.cli import main
-from jet_mj.experiments.montecarlo import read_runs, run_montecarlo, summary_without_timings
+from jet_mj.experiments.montecarlo import run_montecarlo, summary_without_timings
+from jet_mj.experiments.run_lines import read_runs
 from jet_mj.metrics import (
     PATH_HEALTH_METRICS,
     WALL_STAGES,

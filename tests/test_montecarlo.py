@@ -14,10 +14,10 @@ from jet_mj.experiments.comparison import COMPARISON_MD, COMPARISON_PNG, write_c
 from jet_mj.experiments.montecarlo import (
     bootstrap_mean_interval,
     child_seeds,
-    read_runs,
     run_montecarlo,
     wilson_interval,
 )
+from jet_mj.experiments.run_lines import read_runs
 from jet_mj.metrics import deterministic_part
 from jet_mj.scenario import ScenarioError
 

@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 
 from jet_mj.cli import main
-from jet_mj.experiments.montecarlo import RUNS_FILE, read_runs, run_montecarlo
+from jet_mj.experiments.montecarlo import run_montecarlo
+from jet_mj.experiments.run_lines import RUNS_FILE, read_runs
 from jet_mj.metrics import deterministic_part
 
 # Long enough for detections, confirmations and JET's NBV + path solves.

@@ -22,7 +22,8 @@ from pathlib import Path
 
 import pytest
 
-from jet_mj.experiments.montecarlo import read_runs, summary_without_timings
+from jet_mj.experiments.montecarlo import summary_without_timings
+from jet_mj.experiments.run_lines import read_runs
 
 RUNS = 4
 ARGS = ["montecarlo", "paper-multi", "--runs", str(RUNS), "--duration", "3", "--workers", "1",

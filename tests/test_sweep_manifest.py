@@ -17,7 +17,8 @@ import pytest
 
 from jet_mj.cli import main
 from jet_mj.experiments.calibration import check_levels, level_dir_name
-from jet_mj.experiments.montecarlo import MANIFEST_FILE, RUNS_FILE, read_runs
+from jet_mj.experiments.run_lines import RUNS_FILE, read_runs
+from jet_mj.experiments.sweep_manifest import MANIFEST_FILE
 from jet_mj.scenario import ScenarioError
 
 MC = ["montecarlo", "--planner", "placeholder", "--quiet"]

@@ -40,15 +40,12 @@ from typing import Any
 from jet_mj.atomic_io import write_json_atomic
 from jet_mj.experiments.montecarlo import (
     MAX_RUNS,
-    RUNS_FILE,
-    check_manifest,
     hybrid_split,
-    move_aside,
-    read_runs,
     run_montecarlo,
-    sweep_manifest,
     wilson_interval,
 )
+from jet_mj.experiments.run_lines import RUNS_FILE, read_runs
+from jet_mj.experiments.sweep_manifest import check_manifest, move_aside, sweep_manifest
 from jet_mj.planning.registry import check_planner_spec
 from jet_mj.scenario import ScenarioError, load_scenario, scenario_difference
 

@@ -7,27 +7,13 @@ never changes the earlier ones.
 
 ``DIR/runs.jsonl`` gets one line per finished run, appended and fsynced as it
 finishes: a killed sweep loses at most the runs in flight, and running the
-same command again resumes it. A damaged line (truncated by a crash, edited
-by hand, a value out of its range) is reported with its line number, kept
-byte for byte in ``DIR/runs.jsonl.damaged``, and that run is done again; it
-is never skipped silently.
+same command again resumes it. A damaged line is reported, kept and its run
+done again, never skipped silently (:mod:`jet_mj.experiments.run_lines`).
 
-``DIR/manifest.json`` says what the sweep is (:func:`sweep_manifest`), and a
-resume is checked against it (:func:`check_manifest`):
-
-- must match: the scenario after the overrides (compared field by field, so a
-  field added to the schema since, at its default, is the same scenario), the
-  duration, the root seed and the set of planners. Each changes what a run
-  is; a resume with another value is refused with one line naming the field
-  (``--out X holds a sweep with duration_s 1.0, not 3.0; use --force-new to
-  start afresh``). ``--force-new`` moves the old sweep to ``DIR/previous-<n>/``.
-- may differ: ``runs`` (more runs extend the sweep with the next child seeds;
-  fewer summarise the first ones), the workers and the backend (they change
-  no result), and the code and dependency versions. A new commit is usually
-  not a new result (documentation, refactoring), and refusing would force
-  every long sweep to start over; but runs from two versions are then pooled,
-  so the resume says so on stderr and the manifest lists every version that
-  added runs (``resumed_on``).
+``DIR/manifest.json`` says what the sweep is, and a resume is checked against
+it: what must match and what may differ is in
+:mod:`jet_mj.experiments.sweep_manifest`. ``--force-new`` moves the old sweep to
+``DIR/previous-<n>/``.
 
 A planner given twice is refused: it would run every episode twice.
 
@@ -41,13 +27,11 @@ Backends: ``process`` (a local process pool) and ``ray`` (optional extra,
 
 from __future__ import annotations
 
-import json
 import math
 import os
-import sys
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -56,23 +40,25 @@ import numpy as np
 
 from jet_mj.atomic_io import write_json_atomic
 from jet_mj.experiments.comparison import COMPARISON_MD, COMPARISON_PNG, write_comparison
-from jet_mj.metrics import METRICS
-from jet_mj.planning.registry import check_planner_spec
-from jet_mj.scenario import (
-    PLANNERS,
-    Scenario,
-    ScenarioError,
-    dump_scenario,
-    load_scenario,
-    scenario_difference,
-    scenario_from_toml,
+from jet_mj.experiments.run_lines import (
+    DAMAGED_FILE,
+    RUNS_FILE,
+    append_line,
+    is_int,
+    read_runs,
+    set_damage_aside,
 )
+from jet_mj.experiments.sweep_manifest import (
+    MANIFEST_FILE,
+    check_manifest,
+    merged_manifest,
+    move_aside,
+    sweep_manifest,
+)
+from jet_mj.planning.registry import check_planner_spec
+from jet_mj.scenario import ScenarioError, load_scenario
 
-RUNS_FILE = "runs.jsonl"
-DAMAGED_FILE = f"{RUNS_FILE}.damaged"
 SUMMARY_FILE = "summary.json"
-MANIFEST_FILE = "manifest.json"
-MANIFEST_SCHEMA = 1
 #: The files of one sweep; ``--force-new`` moves them aside together.
 SWEEP_FILES = (MANIFEST_FILE, RUNS_FILE, DAMAGED_FILE, SUMMARY_FILE, COMPARISON_MD,
                COMPARISON_PNG)
@@ -138,413 +124,6 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
     return {**base, "status": "ok", "metrics": result.metrics}
 
 
-@dataclass(frozen=True, kw_only=True)
-class ResumeState:
-    """What an existing ``runs.jsonl`` holds.
-
-    Attributes
-    ----------
-    done : (planner, index) -> the run's line.
-    damaged : 1-based numbers of lines that could not be read.
-    reasons : line number -> why it is damaged (one line, for the report).
-    damaged_bytes : line number -> the damaged line's original bytes (kept in
-        ``runs.jsonl.damaged``, newline excluded).
-    unterminated : the last line is good but lacks its newline (killed between
-        the two); the file is rewritten before anything is appended to it.
-    """
-
-    done: dict[tuple[str, int], dict[str, Any]]
-    damaged: tuple[int, ...]
-    reasons: dict[int, str] = field(default_factory=dict)
-    damaged_bytes: dict[int, bytes] = field(default_factory=dict)
-    unterminated: bool = False
-
-
-# What summarise() and the calibration read from an "ok" line's metrics, and the
-# JSON types they need (further range checks in _metric_problem).
-_NUMBER, _INT, _OPT_NUMBER, _BOOL_LIST = "a number", "an integer", "a number or null", \
-    "a list of booleans"
-_SUMMARY_FIELDS = {
-    "horizon_checks": _INT, "solver_failures": _INT, "solver_solves": _INT,
-    "track_losses": _INT, "track_loss_rate_per_min": _NUMBER, "cov_norm_mean_m2": _NUMBER,
-    "planner_ms_p50": _NUMBER, "realtime_factor": _NUMBER,
-    "horizon_detect_rate": _OPT_NUMBER, "all_discovered_time_s": _OPT_NUMBER,
-    "tracked_at_end": _BOOL_LIST, "constraint_slack_min": _OPT_NUMBER,
-    "hybrid_fallbacks": _INT,
-}
-_METRIC_UNITS = {m.name: m.unit for m in METRICS}
-# Units of physical quantities that cannot be negative (durations, lengths, rates).
-_NON_NEGATIVE_UNITS = frozenset({"s", "m", "ms", "m^2", "1/min"})
-#: A run line nested deeper than this is damaged (the metrics are two levels deep).
-MAX_LINE_DEPTH = 16
-_LINE_KEYS = frozenset({"planner", "index", "seed", "status", "metrics", "error"})
-
-
-def _is_int(v: Any) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
-
-
-def _is_number(v: Any) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def _depth(obj: Any) -> int:
-    """How deeply ``obj`` nests lists and objects (iteratively: no recursion limit)."""
-    deepest, stack = 0, [(obj, 1)]
-    while stack:
-        item, level = stack.pop()
-        if isinstance(item, dict | list):
-            deepest = max(deepest, level)
-            if level <= MAX_LINE_DEPTH:
-                stack.extend((v, level + 1) for v in
-                             (item.values() if isinstance(item, dict) else item))
-    return deepest
-
-
-def _non_finite_path(obj: Any, where: str) -> str | None:
-    """Where a non-finite float hides in a parsed line (``1e999`` parses as inf)."""
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return where
-    if isinstance(obj, dict):
-        for k, v in obj.items():
-            hit = _non_finite_path(v, f"{where}.{k}")
-            if hit:
-                return hit
-    if isinstance(obj, list):
-        for k, v in enumerate(obj):
-            hit = _non_finite_path(v, f"{where}[{k}]")
-            if hit:
-                return hit
-    return None
-
-
-def _reject_constant(name: str) -> Any:
-    raise ValueError(f"{name} is not valid in a run line")
-
-
-def _metric_problem(name: str, v: Any) -> str | None:
-    """Why metric ``name`` = ``v`` is out of its range, or None.
-
-    Counts are non-negative integers (a ``*_mean`` of counts a non-negative number),
-    rates (``*_rate*``, unitless) lie in [0, 1] or are null, durations, lengths and
-    timings are non-negative or null, ``constraint_slack_min`` lies in [-1, 1].
-    """
-    unit = _METRIC_UNITS.get(name)
-    if unit is None:
-        return f"metrics.{name} is not a metric"
-    if name == "schema_version":
-        from jet_mj.metrics import SCHEMA_VERSION
-
-        return None if v == SCHEMA_VERSION else f"metrics.schema_version = {v!r}, " \
-            f"expected {SCHEMA_VERSION}"
-    if name in ("digest", "scenario", "planner"):
-        return None if isinstance(v, str) else f"metrics.{name} = {v!r} is not a string"
-    if name == "seed" or name.startswith("n_"):
-        return None if _is_int(v) and v >= 0 else \
-            f"metrics.{name} = {v!r} is not a non-negative integer"
-    if name == "tracked_at_end":
-        return None if isinstance(v, list) and all(isinstance(b, bool) for b in v) else \
-            f"metrics.{name} = {v!r} is not a list of booleans"
-    if name == "faults":
-        return None if isinstance(v, list) and all(isinstance(f, dict) for f in v) else \
-            f"metrics.{name} = {v!r} is not a list of objects"
-    items = v if isinstance(v, list) and name == "discovery_time_s" else [v]
-    for x in items:
-        if x is None and unit != "count":
-            continue
-        if unit == "count":
-            ok = (_is_number(x) and x >= 0) if name.endswith("_mean") else \
-                (_is_int(x) and x >= 0)
-            kind = "a non-negative number" if name.endswith("_mean") else \
-                "a non-negative integer (a count)"
-        elif "_rate" in name and unit == "":
-            ok, kind = _is_number(x) and 0.0 <= x <= 1.0, "a rate in [0, 1] or null"
-        elif name == "constraint_slack_min":
-            ok, kind = _is_number(x) and -1.0 <= x <= 1.0, "in [-1, 1] or null"
-        elif unit in _NON_NEGATIVE_UNITS or unit == "":
-            ok, kind = _is_number(x) and x >= 0, "a non-negative number"
-        else:  # pragma: no cover - every unit is handled above
-            ok, kind = _is_number(x), "a number"
-        if not ok:
-            return f"metrics.{name} = {v!r} is not {kind}"
-    return None
-
-
-def _metrics_problem(metrics: dict[str, Any]) -> str | None:
-    """Why an ``ok`` line's metrics cannot be used, or None."""
-    for name, kind in _SUMMARY_FIELDS.items():
-        if name not in metrics:
-            return f"metrics.{name} missing"
-        v = metrics[name]
-        ok = (_is_int(v) if kind is _INT else _is_number(v) if kind is _NUMBER
-              else v is None or _is_number(v) if kind is _OPT_NUMBER
-              else isinstance(v, list) and all(isinstance(b, bool) for b in v))
-        if not ok:
-            return f"metrics.{name} = {v!r} is not {kind}"
-    for name, v in metrics.items():
-        why = _metric_problem(name, v)
-        if why:
-            return why
-    if metrics["solver_failures"] > metrics["solver_solves"]:
-        return (f"metrics.solver_failures = {metrics['solver_failures']} exceeds "
-                f"metrics.solver_solves = {metrics['solver_solves']}")
-    hybrid = metrics.get("horizon_checks_hybrid")
-    if _is_int(hybrid) and hybrid > metrics["horizon_checks"]:
-        return (f"metrics.horizon_checks_hybrid = {hybrid} exceeds "
-                f"metrics.horizon_checks = {metrics['horizon_checks']}")
-    if "n_targets" in metrics and len(metrics["tracked_at_end"]) != metrics["n_targets"]:
-        return (f"metrics.tracked_at_end has {len(metrics['tracked_at_end'])} entries for "
-                f"metrics.n_targets = {metrics['n_targets']}")
-    return None
-
-
-def check_run_line(line: str | bytes) -> tuple[dict[str, Any] | None, str | None]:
-    """Parse one ``runs.jsonl`` line: ``(row, None)`` if usable, else ``(None, why)``.
-
-    Every field is range-checked (:func:`_metric_problem`): a line is usable only
-    if the summary can take it as it stands.
-    """
-    if isinstance(line, bytes):
-        try:
-            line = line.decode("utf-8")
-        except UnicodeDecodeError as exc:
-            return None, f"not UTF-8 (byte {exc.start + 1})"
-    try:
-        row = json.loads(line, parse_constant=_reject_constant)
-    except json.JSONDecodeError as exc:
-        body = line.rstrip()
-        if exc.pos >= len(body) or exc.msg.startswith("Unterminated string") or \
-                not body.endswith("}"):
-            return None, f"truncated JSON ({exc.msg} at column {exc.colno})"
-        return None, f"not valid JSON ({exc.msg} at column {exc.colno})"
-    except RecursionError:
-        return None, "JSON nested too deeply"
-    except ValueError as exc:
-        return None, str(exc)
-    if not isinstance(row, dict):
-        return None, f"a JSON {type(row).__name__}, not an object"
-    if _depth(row) > MAX_LINE_DEPTH:
-        return None, f"JSON nested deeper than {MAX_LINE_DEPTH} levels"
-    hit = _non_finite_path(row, "line")
-    if hit:
-        return None, f"{hit} is not finite"
-    extra = sorted(set(row) - _LINE_KEYS)
-    if extra:
-        return None, f"unknown fields {extra}"
-    if not isinstance(row.get("planner"), str) or not row["planner"]:
-        return None, "planner missing or not a string"
-    if not _is_int(row.get("index")) or row["index"] < 0:
-        return None, "index missing or not a non-negative integer"
-    if not _is_int(row.get("seed")):
-        return None, "seed missing or not an integer"
-    if not 0 <= row["seed"] < 2**32:
-        return None, f"seed {row['seed']} is not a child seed (0 <= seed < 2^32)"
-    status = row.get("status")
-    if status == "error":
-        if not isinstance(row.get("error"), str):
-            return None, "status 'error' without an error message"
-        if "metrics" in row:
-            return None, "status 'error' with a metrics object"
-        return row, None
-    if status != "ok":
-        return None, f"status {status!r}, expected 'ok' or 'error'"
-    metrics = row.get("metrics")
-    if not isinstance(metrics, dict):
-        return None, "status 'ok' without a metrics object"
-    why = _metrics_problem(metrics)
-    if why:
-        return None, why
-    return row, None
-
-
-def read_runs(path: Path) -> ResumeState:
-    """Read ``runs.jsonl``, separating good lines from damaged ones (with the reason).
-
-    The file is read as bytes and split at newlines, so a damaged line is kept
-    exactly as it was. A line is damaged when it is not UTF-8 or not JSON
-    (truncated by a crash, or garbled), nests deeper than :data:`MAX_LINE_DEPTH`,
-    holds NaN or infinity, lacks the run's key (planner, index, seed) or a
-    status, or is an ``ok`` line whose metrics lack what the summary reads or
-    hold a value out of its range (a negative count, a rate above 1). A second
-    line for a run already read is damaged too ("repeats line N"); the first is
-    kept.
-    """
-    done: dict[tuple[str, int], dict[str, Any]] = {}
-    first_line: dict[tuple[str, int], int] = {}
-    damaged: list[int] = []
-    reasons: dict[int, str] = {}
-    kept: dict[int, bytes] = {}
-    if not path.exists():
-        return ResumeState(done={}, damaged=())
-    raw = path.read_bytes()
-    unterminated = bool(raw) and not raw.endswith(b"\n")
-    lines = raw.split(b"\n")
-    if lines and lines[-1] == b"":
-        lines.pop()
-    for number, line in enumerate(lines, start=1):
-        if not line.strip():
-            continue
-        row, why = check_run_line(line)
-        if row is not None:
-            key = (row["planner"], row["index"])
-            if key in done:
-                row, why = None, f"repeats run {key} of line {first_line[key]}"
-        if row is None:
-            damaged.append(number)
-            reasons[number] = str(why)
-            kept[number] = line
-            continue
-        done[key] = row
-        first_line[key] = number
-    if damaged and damaged[-1] == len(lines):
-        unterminated = False  # the damaged last line is dropped anyway
-    return ResumeState(done=done, damaged=tuple(damaged), reasons=reasons,
-                       damaged_bytes=kept, unterminated=unterminated)
-
-
-def _normalised(base: Scenario) -> Scenario:
-    """``base`` without what differs run by run: its seed and planner come from the sweep."""
-    import dataclasses
-
-    return dataclasses.replace(base, seed=0,
-                               planner=dataclasses.replace(base.planner, name=PLANNERS[0]))
-
-
-def sweep_manifest(scenario: str, base: Scenario, *, runs: int, planners: Sequence[str],
-                   root_seed: int) -> dict[str, Any]:
-    """What a sweep is: ``DIR/manifest.json``.
-
-    Parameters
-    ----------
-    scenario : the bundled name or path given (for people; the comparison uses ``base``).
-    base : the scenario with the sweep's overrides applied (seed and planner.name are
-        set per run and left out: stored as 0 and ``jet``).
-
-    Returns
-    -------
-    ``manifest_schema``, ``scenario``, ``scenario_toml`` (the scenario, as
-    :func:`~jet_mj.scenario.dump_scenario`), ``scenario_digest`` (the first 16 hex
-    digits of its SHA-256), ``duration_s``, ``planners`` (sorted), ``root_seed``,
-    ``runs`` (the most asked for so far), ``code``
-    (:func:`~jet_mj.experiments.provenance.code_version`) and ``environment``
-    (:func:`~jet_mj.environment.numerical_environment`).
-    """
-    import hashlib
-
-    from jet_mj.environment import numerical_environment
-    from jet_mj.experiments.provenance import code_version
-
-    text = dump_scenario(_normalised(base))
-    return {"manifest_schema": MANIFEST_SCHEMA, "scenario": scenario, "scenario_toml": text,
-            "scenario_digest": hashlib.sha256(text.encode("utf-8")).hexdigest()[:16],
-            "duration_s": base.duration_s, "planners": sorted(planners),
-            "root_seed": root_seed, "runs": runs, "code": code_version(),
-            "environment": numerical_environment()}
-
-
-def _force_new_hint(out_dir: Path) -> str:
-    return f"use --force-new to start afresh (the old sweep moves to {out_dir}/previous-<n>/)"
-
-
-def read_manifest(out_dir: Path, top: Path | None = None) -> dict[str, Any] | None:
-    """The sweep's manifest, or None when the folder holds no sweep.
-
-    Raises :class:`ScenarioError` when ``runs.jsonl`` holds runs but the manifest is
-    missing or damaged: runs whose settings are unknown are never reused. ``top`` is
-    the folder ``--force-new`` moves aside (default ``out_dir``).
-    """
-    top = out_dir if top is None else top
-    path = out_dir / MANIFEST_FILE
-    if not path.exists():
-        runs = out_dir / RUNS_FILE
-        if runs.exists() and runs.read_bytes().strip():
-            raise ScenarioError(f"--out {out_dir} holds {RUNS_FILE} without {MANIFEST_FILE} "
-                                f"(runs made with unknown settings); {_force_new_hint(top)}")
-        return None
-    try:
-        manifest = json.loads(path.read_bytes().decode("utf-8"))
-    except (OSError, UnicodeDecodeError, RecursionError, ValueError) as exc:
-        raise ScenarioError(f"{path}: damaged ({type(exc).__name__}); "
-                            f"{_force_new_hint(top)}") from None
-    keys = ("manifest_schema", "scenario_toml", "duration_s", "planners", "root_seed", "runs")
-    if not isinstance(manifest, dict) or any(k not in manifest for k in keys) or \
-            manifest["manifest_schema"] != MANIFEST_SCHEMA:
-        raise ScenarioError(f"{path}: not a manifest of schema {MANIFEST_SCHEMA}; "
-                            f"{_force_new_hint(top)}")
-    return manifest
-
-
-def check_manifest(out_dir: Path, new: dict[str, Any],
-                   top: Path | None = None) -> dict[str, Any] | None:
-    """Check that the sweep in ``out_dir`` (if any) is the sweep ``new`` describes.
-
-    Returns the stored manifest (None for a fresh folder). Raises
-    :class:`ScenarioError`, one line naming the first field that differs, when the
-    duration, the root seed, the planners or the scenario differ (module notes).
-    ``top`` is the ``--out`` folder when ``out_dir`` is a part of it (a calibration
-    level); the message names both.
-    """
-    old = read_manifest(out_dir, top)
-    if old is None:
-        return None
-    part = f" ({out_dir.name})" if top is not None and top != out_dir else ""
-    top = out_dir if top is None else top
-    prefix = f"--out {top} holds a sweep{part} with"
-    hint = _force_new_hint(top)
-    for key in ("duration_s", "root_seed", "planners"):
-        if old[key] != new[key]:
-            raise ScenarioError(f"{prefix} {key} {old[key]!r}, not {new[key]!r}; {hint}")
-    try:
-        stored = scenario_from_toml(str(old["scenario_toml"]), str(out_dir / MANIFEST_FILE))
-    except ScenarioError as exc:
-        raise ScenarioError(f"{out_dir / MANIFEST_FILE}: its scenario does not load any "
-                            f"more ({exc}); {hint}") from None
-    current = scenario_from_toml(new["scenario_toml"], "the sweep's scenario")
-    diff = scenario_difference(stored, current)
-    if diff is not None:
-        raise ScenarioError(f"{prefix} {diff}; {hint}")
-    return old
-
-
-def _merged_manifest(old: dict[str, Any] | None, new: dict[str, Any],
-                     out_dir: Path) -> dict[str, Any]:
-    """The manifest to store: the old one, its ``runs`` raised, any new version noted."""
-    if old is None:
-        return new
-    merged = {**old, "runs": max(int(old["runs"]), new["runs"])}
-    seen = [{"code": old.get("code"), "environment": old.get("environment")},
-            *old.get("resumed_on", [])]
-    now = {"code": new["code"], "environment": new["environment"]}
-    if now not in seen:
-        made = f"code {old.get('code')}"
-        from jet_mj.environment import environment_difference
-
-        env = environment_difference(old.get("environment") or {}, new["environment"])
-        what = (f"{made}, resumed on code {new['code']}" if old.get("code") != new["code"]
-                else "")
-        what = "; ".join(x for x in (what, env) if x)
-        print(f"jet-mj: warning: --out {out_dir}: the sweep was started on another version "
-              f"({what}); its runs and the new ones are pooled", file=sys.stderr)
-        merged["resumed_on"] = [*old.get("resumed_on", []), now]
-    return merged
-
-
-def move_aside(out_dir: Path, names: Iterable[str]) -> Path | None:
-    """Move the entries ``names`` of ``out_dir`` (those that exist) to a new
-    ``out_dir/previous-<n>/``; returns it, or None when there was nothing to move."""
-    present = [out_dir / n for n in names if (out_dir / n).exists()]
-    if not present:
-        return None
-    taken = [int(p.name.split("-", 1)[1]) for p in out_dir.glob("previous-*")
-             if p.name.split("-", 1)[1].isdigit()]
-    target = out_dir / f"previous-{max(taken, default=0) + 1}"
-    target.mkdir()
-    for p in present:
-        os.replace(p, target / p.name)
-    print(f"jet-mj: --force-new: the earlier sweep is in {target}", file=sys.stderr)
-    return target
-
-
 def check_planners(planners: Sequence[str]) -> None:
     """At least one planner, none given twice; raises :class:`ScenarioError`."""
     if not planners:
@@ -553,21 +132,6 @@ def check_planners(planners: Sequence[str]) -> None:
         if p in planners[:k]:
             raise ScenarioError(f"--planner {p}: given twice (each planner runs every seed "
                                 "once)")
-
-
-def _append_line(path: Path, row: dict[str, Any]) -> None:
-    with path.open("a", encoding="utf-8") as fh:
-        fh.write(json.dumps(row, sort_keys=True, allow_nan=False) + "\n")
-        fh.flush()
-        os.fsync(fh.fileno())
-
-
-def _rewrite_without_damage(path: Path, state: ResumeState) -> None:
-    """Keep the good lines only (atomically), so the file reads clean afterwards."""
-    from jet_mj.atomic_io import write_text_atomic
-
-    lines = [json.dumps(row, sort_keys=True, allow_nan=False) for row in state.done.values()]
-    write_text_atomic(path, "".join(line + "\n" for line in lines))
 
 
 def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:
@@ -606,7 +170,7 @@ def hybrid_split(ok: list[dict[str, Any]], hits: int, checks: int) -> dict[str, 
 
     Empty when a run predates the split (``horizon_checks_hybrid`` missing).
     """
-    if not ok or any(not _is_int(m.get("horizon_checks_hybrid")) for m in ok):
+    if not ok or any(not is_int(m.get("horizon_checks_hybrid")) for m in ok):
         return {}
     h_checks = sum(m["horizon_checks_hybrid"] for m in ok)
     h_hits = sum(round(m["horizon_detect_rate_hybrid"] * m["horizon_checks_hybrid"])
@@ -786,22 +350,9 @@ def run_montecarlo(scenario: str, *, runs: int, planners: Sequence[str], out_dir
     old_manifest = check_manifest(out_dir, manifest)
     runs_path = out_dir / RUNS_FILE
     state = read_runs(runs_path)
-    write_json_atomic(out_dir / MANIFEST_FILE, _merged_manifest(old_manifest, manifest,
-                                                                out_dir))
-    if state.damaged:
-        for number in state.damaged:
-            print(f"jet-mj: {runs_path}:{number}: {state.reasons.get(number, 'damaged')}",
-                  file=sys.stderr)
-        print(f"jet-mj: {runs_path}: damaged lines {list(state.damaged)} are ignored and "
-              f"those runs done again (the lines are kept in {runs_path.name}.damaged)",
-              file=sys.stderr)
-        with (out_dir / DAMAGED_FILE).open("ab") as fh:
-            for number in state.damaged:
-                fh.write(state.damaged_bytes.get(number, b"") + b"\n")
-            fh.flush()
-            os.fsync(fh.fileno())
-    if state.damaged or state.unterminated:
-        _rewrite_without_damage(runs_path, state)
+    write_json_atomic(out_dir / MANIFEST_FILE, merged_manifest(old_manifest, manifest,
+                                                               out_dir))
+    set_damage_aside(runs_path, state)
     seeds = child_seeds(root_seed, runs)
     specs = [RunSpec(scenario=scenario, planner=p, index=k, seed=seeds[k],
                      overrides=tuple(overrides)) for p in planners for k in range(runs)]
@@ -818,13 +369,13 @@ def run_montecarlo(scenario: str, *, runs: int, planners: Sequence[str], out_dir
         if backend == "ray":
             results: Iterable[dict[str, Any]] = _ray_map(todo, workers, ray_address)
             for row in results:
-                _append_line(runs_path, row)
+                append_line(runs_path, row)
                 finished += 1
                 if progress is not None:
                     progress(finished, total)
         elif workers == 1:
             for spec in todo:
-                _append_line(runs_path, run_one(spec))
+                append_line(runs_path, run_one(spec))
                 finished += 1
                 if progress is not None:
                     progress(finished, total)
@@ -833,7 +384,7 @@ def run_montecarlo(scenario: str, *, runs: int, planners: Sequence[str], out_dir
             with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
                 futures = [pool.submit(run_one, s) for s in todo]
                 for fut in as_completed(futures):
-                    _append_line(runs_path, fut.result())
+                    append_line(runs_path, fut.result())
                     finished += 1
                     if progress is not None:
                         progress(finished, total)

@@ -242,7 +242,8 @@ def compare(golden: dict[str, Any], new: dict[str, Any], statistic: str,
 def run_case(case: Case, out_dir: Path, *, workers: int = 2,
              progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
     """Run one case's sweep into ``out_dir``; returns its per-run values."""
-    from jet_mj.experiments.montecarlo import RUNS_FILE, read_runs, run_montecarlo
+    from jet_mj.experiments.montecarlo import run_montecarlo
+    from jet_mj.experiments.run_lines import RUNS_FILE, read_runs
 
     run_montecarlo(SCENARIO, runs=case.runs, planners=[case.planner], out_dir=out_dir,
                    root_seed=ROOT_SEED, workers=workers,
