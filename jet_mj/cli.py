@@ -137,7 +137,10 @@ def build_parser() -> argparse.ArgumentParser:
     mc.add_argument("--duration", type=_positive_float, help="simulated seconds per run")
     mc.add_argument("--set", dest="overrides", action="append", default=[],
                     metavar="KEY=VALUE", help="override a scenario field in every run")
-    mc.add_argument("--out", required=True, help="output folder (resumed if it holds runs)")
+    mc.add_argument("--out", required=True, help="output folder (resumed if it holds runs "
+                    "of the same sweep: DIR/manifest.json)")
+    mc.add_argument("--force-new", action="store_true",
+                    help="move a sweep already in --out to DIR/previous-<n>/ and start afresh")
     mc.add_argument("--quiet", action="store_true", help="no progress bar")
 
     cal = sub.add_parser("calibrate", help="nominal 1 - alpha against the empirical horizon "
@@ -156,7 +159,11 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument("--duration", type=_positive_float, help="simulated seconds per run")
     cal.add_argument("--set", dest="overrides", action="append", default=[],
                      metavar="KEY=VALUE", help="override a scenario field in every run")
-    cal.add_argument("--out", required=True, help="output folder (resumed if it holds runs)")
+    cal.add_argument("--out", required=True, help="output folder (resumed if it holds runs "
+                     "of the same calibration)")
+    cal.add_argument("--force-new", action="store_true",
+                     help="move a calibration already in --out to DIR/previous-<n>/ and start "
+                          "afresh")
     cal.add_argument("--quiet", action="store_true", help="no progress bar")
 
     study = sub.add_parser("study", help="one of the paper's studies -> DIR/study.json + figures")
@@ -192,6 +199,8 @@ def build_parser() -> argparse.ArgumentParser:
 def _writable_out(out: str) -> Path:
     from jet_mj.atomic_io import check_writable_dir
 
+    if not out.strip():
+        raise BadInput(f"--out {out!r}: empty; give a folder")
     try:
         return check_writable_dir(out)
     except OSError as exc:
@@ -244,8 +253,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from jet_mj.planning.registry import check_planner_spec
 
     check_planner_spec(scenario.planner.name)  # a bad spec is exit 2 before any work
-    out = _writable_out(args.out or os.path.join("out", f"{_slug(scenario.name)}-seed"
-                                                 f"{scenario.seed}"))
+    out = _writable_out(args.out if args.out is not None else os.path.join(
+        "out", f"{_slug(scenario.name)}-seed{scenario.seed}"))
     from jet_mj.output_folder import locked, staged
 
     # One writer per folder; the run writes into a staging folder whose files
@@ -408,7 +417,8 @@ def _cmd_montecarlo(args: argparse.Namespace) -> int:
                                      root_seed=args.seed, workers=args.workers,
                                      backend=args.backend, ray_address=args.ray_address,
                                      overrides=overrides, progress=bar.update,
-                                     command=getattr(args, "command_line", None))
+                                     command=getattr(args, "command_line", None),
+                                     force_new=args.force_new)
         finally:
             bar.close()
     for planner, row in summary["planners"].items():
@@ -437,7 +447,8 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
                                      backend=args.backend, ray_address=args.ray_address,
                                      planner=args.planner, overrides=overrides,
                                      progress=bar.update,
-                                     command=getattr(args, "command_line", None))
+                                     command=getattr(args, "command_line", None),
+                                     force_new=args.force_new)
         finally:
             bar.close()
     print(format_table(report))

@@ -8,6 +8,10 @@ command line turns it into exit code 2.
 The resolved scenario (robot poses and OI states drawn, overrides applied)
 is written back as TOML by :func:`dump_scenario`; loading that file gives an
 identical :class:`Scenario`, so a run can always be repeated.
+
+The numeric range of every field and the budgets over several fields, with
+:class:`ScenarioError` itself, are in :mod:`jet_mj.scenario_limits`; the text
+rules (nesting depth, writing values as TOML) in :mod:`jet_mj.scenario_toml`.
 """
 
 from __future__ import annotations
@@ -27,29 +31,23 @@ from typing import Any
 import numpy as np
 
 from jet_mj.paths import scenarios_dir
+from jet_mj.scenario_limits import (
+    LIMITS,
+    MAX_FAULTS,
+    MAX_HORIZON_STEPS,
+    MAX_PRIOR_COMPONENTS,
+    OI_PAD_M,
+    ScenarioError,
+    check_budgets,
+    check_extra_targets,
+    check_non_negative,
+    check_number,
+    check_positive,
+    fail,
+)
+from jet_mj.scenario_toml import MAX_NESTING, check_nesting, table_lines
 
 SCHEMA_VERSION = 1
-
-
-class ScenarioError(ValueError):
-    """A scenario field is missing, malformed or out of range.
-
-    The message names the field path (``planner.alpha``) and the bad value.
-    """
-
-
-def _fail(path: str, value: Any, why: str) -> typing.NoReturn:
-    raise ScenarioError(f"{path} = {value!r}: {why}")
-
-
-def _positive(path: str, value: float) -> None:
-    if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-        _fail(path, value, "must be a positive finite number")
-
-
-def _non_negative(path: str, value: float) -> None:
-    if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-        _fail(path, value, "must be a non-negative finite number")
 
 
 # ---------------------------------------------------------------------------
@@ -63,16 +61,18 @@ class Obstacle:
 
     Attributes
     ----------
-    center_m : (x, y) of the box centre, metres.
-    half_size_m : (half width in x, half width in y), metres.
+    center_m : (x, y) of the box centre, metres, in [-25, 25]; the box lies in the arena.
+    half_size_m : (half width in x, half width in y), metres, in (0, 25].
     """
 
     center_m: tuple[float, float]
     half_size_m: tuple[float, float]
 
     def __post_init__(self) -> None:
-        _positive("obstacles.half_size_m[0]", self.half_size_m[0])
-        _positive("obstacles.half_size_m[1]", self.half_size_m[1])
+        check_number("obstacles.center_m[0]", self.center_m[0])
+        check_number("obstacles.center_m[1]", self.center_m[1])
+        check_positive("obstacles.half_size_m[0]", self.half_size_m[0])
+        check_positive("obstacles.half_size_m[1]", self.half_size_m[1])
 
     def contains(self, xy: np.ndarray, margin_m: float = 0.0) -> np.ndarray:
         """True where points ``xy`` (..., 2) lie inside the box grown by ``margin_m``."""
@@ -87,8 +87,10 @@ class ArenaConfig:
 
     Attributes
     ----------
-    size_m : (width along x, height along y) of the free floor inside the walls, metres.
-    wall_height_m, wall_thickness_m : wall geometry, metres.
+    size_m : (width along x, height along y) of the free floor inside the walls, metres,
+        each in [1, 50] (the untracked prior is a lattice of about 1 m cells: at most
+        2500 of them).
+    wall_height_m, wall_thickness_m : wall geometry, metres, in (0, 5] and (0, 2].
     """
 
     size_m: tuple[float, float] = (12.0, 12.0)
@@ -96,10 +98,10 @@ class ArenaConfig:
     wall_thickness_m: float = 0.1
 
     def __post_init__(self) -> None:
-        _positive("arena.size_m[0]", self.size_m[0])
-        _positive("arena.size_m[1]", self.size_m[1])
-        _positive("arena.wall_height_m", self.wall_height_m)
-        _positive("arena.wall_thickness_m", self.wall_thickness_m)
+        check_positive("arena.size_m[0]", self.size_m[0])
+        check_positive("arena.size_m[1]", self.size_m[1])
+        check_positive("arena.wall_height_m", self.wall_height_m)
+        check_positive("arena.wall_thickness_m", self.wall_thickness_m)
 
     @property
     def bounds(self) -> tuple[float, float, float, float]:
@@ -120,18 +122,22 @@ class RobotsConfig:
 
     Attributes
     ----------
-    count : number of robots ``n``.
-    poses : optional start poses (x m, y m, theta rad); drawn when empty.
-    min_spacing_m : minimum centre distance between drawn start poses, metres.
-    max_speed_m_s : top speed, set by the wheel-speed limit (wheel radius x max wheel rate).
-    wheel_radius_m, track_width_m : wheel radius and distance between wheel centres, metres.
-    footprint_radius_m : radius of the disc that bounds the chassis, metres.
+    count : number of robots ``n``, in [1, 32].
+    poses : optional start poses (x m, y m, theta rad), inside the arena, theta in
+        [-2 pi, 2 pi]; drawn when empty.
+    min_spacing_m : minimum centre distance between drawn start poses, metres, in (0, 50].
+    max_speed_m_s : top speed, set by the wheel-speed limit (wheel radius x max wheel rate),
+        in (0, 5].
+    wheel_radius_m, track_width_m : wheel radius and distance between wheel centres, metres,
+        in [0.005, 0.5] and [0.05, 2] (and they must match the robot model).
+    footprint_radius_m : radius of the disc that bounds the chassis, metres, in [0.05, 2].
     collision_guard : slow a robot down before it drives into a teammate or a tracked
         OI (:mod:`controllers.collision_guard`); ``false`` turns it off, and
         ``targets.solid = false`` takes the OIs out of it (the paper's point bodies).
-    guard_clearance_m : footprint gap at which the guard stops motion towards a body, m.
+    guard_clearance_m : footprint gap at which the guard stops motion towards a body, m,
+        in [0, 2].
     guard_braking_distance_m : the guard's speed cap rises from 0 at the clearance to the
-        top speed this much farther out, m; the guard uses at least
+        top speed this much farther out, m, in (0, 10]; the guard uses at least
         ``max_speed_m_s^2 / (2 x 2.5 m/s^2)``, so that a faster robot still stops.
     """
 
@@ -147,21 +153,23 @@ class RobotsConfig:
     guard_braking_distance_m: float = 0.2
 
     def __post_init__(self) -> None:
-        if not isinstance(self.count, int) or isinstance(self.count, bool) or self.count < 1:
-            _fail("robots.count", self.count, "must be an integer >= 1")
-        _positive("robots.min_spacing_m", self.min_spacing_m)
-        _positive("robots.max_speed_m_s", self.max_speed_m_s)
-        _positive("robots.wheel_radius_m", self.wheel_radius_m)
-        _positive("robots.track_width_m", self.track_width_m)
-        _positive("robots.footprint_radius_m", self.footprint_radius_m)
-        _non_negative("robots.guard_clearance_m", self.guard_clearance_m)
-        _positive("robots.guard_braking_distance_m", self.guard_braking_distance_m)
+        check_number("robots.count", self.count, integer=True)
+        check_positive("robots.min_spacing_m", self.min_spacing_m)
+        check_positive("robots.max_speed_m_s", self.max_speed_m_s)
+        check_positive("robots.wheel_radius_m", self.wheel_radius_m)
+        check_positive("robots.track_width_m", self.track_width_m)
+        check_positive("robots.footprint_radius_m", self.footprint_radius_m)
+        check_non_negative("robots.guard_clearance_m", self.guard_clearance_m)
+        check_positive("robots.guard_braking_distance_m", self.guard_braking_distance_m)
         if self.poses and len(self.poses) != self.count:
-            _fail("robots.poses", len(self.poses), f"gives {len(self.poses)} poses for "
-                  f"robots.count = {self.count}")
+            fail("robots.poses", len(self.poses), f"gives {len(self.poses)} poses for "
+                 f"robots.count = {self.count}")
         for k, pose in enumerate(self.poses):
             if len(pose) != 3 or not all(math.isfinite(v) for v in pose):
-                _fail(f"robots.poses[{k}]", list(pose), "must be [x_m, y_m, theta_rad], finite")
+                fail(f"robots.poses[{k}]", list(pose), "must be [x_m, y_m, theta_rad], finite")
+            lo, hi = LIMITS["robots.poses.theta"]
+            if not lo <= pose[2] <= hi:
+                fail(f"robots.poses[{k}]", list(pose), "theta must lie in [-2 pi, 2 pi]")
 
     @property
     def max_wheel_speed_rad_s(self) -> float:
@@ -184,15 +192,19 @@ class TargetsConfig:
 
     Attributes
     ----------
-    count : number of OIs ``m`` (the paper's assignment needs ``m <= n``).
-    states : optional initial states (px, py, vx, vy); drawn when empty.
-    initial_speed_m_s : (min, max) of the drawn initial speed, m/s.
-    accel_noise_q : white-noise acceleration intensity q, m^2/s^3.
-    max_speed_m_s : OI speed cap, m/s.
+    count : number of OIs ``m`` (the paper's assignment needs ``m <= n``), in [0, 64]; with
+        every ``extra_targets`` fault at most 64 at once, and they must fit: the OIs' and
+        robots' discs cover at most a quarter of the free floor.
+    states : optional initial states (px, py, vx, vy); drawn when empty. Each lies in the
+        free arena, at least two radii from every other OI and, with ``solid``, clear of
+        every robot's footprint.
+    initial_speed_m_s : (min, max) of the drawn initial speed, m/s, in [0, max_speed_m_s].
+    accel_noise_q : white-noise acceleration intensity q, m^2/s^3, in [0, 10].
+    max_speed_m_s : OI speed cap, m/s, in (0, 5].
     deterministic : if true the OI keeps its initial velocity (study 1); the
         estimator still assumes ``accel_noise_q``.
-    radius_m : body radius of the OI, metres.
-    min_robot_distance_m : drawn OIs start at least this far from every robot.
+    radius_m : body radius of the OI, metres, in [0.01, 2], and an OI must fit in the arena.
+    min_robot_distance_m : drawn OIs start at least this far from every robot, m, in [0, 50].
     allow_more_than_robots : accept ``m > n`` (outside the paper's guarantee).
     initially_tracked : the OIs start as tracks (study 1), not in the untracked belief.
     solid : if false, robots and OIs pass through each other, as the paper's point
@@ -214,29 +226,28 @@ class TargetsConfig:
     solid: bool = True
 
     def __post_init__(self) -> None:
-        if not isinstance(self.count, int) or isinstance(self.count, bool) or self.count < 0:
-            _fail("targets.count", self.count, "must be an integer >= 0")
+        check_number("targets.count", self.count, integer=True)
         lo, hi = self.initial_speed_m_s
-        _non_negative("targets.initial_speed_m_s[0]", lo)
-        _non_negative("targets.initial_speed_m_s[1]", hi)
+        check_non_negative("targets.initial_speed_m_s[0]", lo)
+        check_non_negative("targets.initial_speed_m_s[1]", hi)
         if lo > hi:
-            _fail("targets.initial_speed_m_s", [lo, hi], "min must not exceed max")
-        _non_negative("targets.accel_noise_q", self.accel_noise_q)
-        _positive("targets.max_speed_m_s", self.max_speed_m_s)
+            fail("targets.initial_speed_m_s", [lo, hi], "min must not exceed max")
+        check_non_negative("targets.accel_noise_q", self.accel_noise_q)
+        check_positive("targets.max_speed_m_s", self.max_speed_m_s)
         if hi > self.max_speed_m_s:
-            _fail("targets.initial_speed_m_s[1]", hi,
-                  f"exceeds targets.max_speed_m_s = {self.max_speed_m_s}")
-        _positive("targets.radius_m", self.radius_m)
-        _non_negative("targets.min_robot_distance_m", self.min_robot_distance_m)
+            fail("targets.initial_speed_m_s[1]", hi,
+                 f"exceeds targets.max_speed_m_s = {self.max_speed_m_s}")
+        check_positive("targets.radius_m", self.radius_m)
+        check_non_negative("targets.min_robot_distance_m", self.min_robot_distance_m)
         if self.states and len(self.states) != self.count:
-            _fail("targets.states", len(self.states), f"gives {len(self.states)} states for "
-                  f"targets.count = {self.count}")
+            fail("targets.states", len(self.states), f"gives {len(self.states)} states for "
+                 f"targets.count = {self.count}")
         for k, s in enumerate(self.states):
             if len(s) != 4 or not all(math.isfinite(v) for v in s):
-                _fail(f"targets.states[{k}]", list(s), "must be [px, py, vx, vy], finite")
+                fail(f"targets.states[{k}]", list(s), "must be [px, py, vx, vy], finite")
             if math.hypot(s[2], s[3]) > self.max_speed_m_s + 1e-9:
-                _fail(f"targets.states[{k}]", list(s),
-                      f"speed exceeds targets.max_speed_m_s = {self.max_speed_m_s}")
+                fail(f"targets.states[{k}]", list(s),
+                     f"speed exceeds targets.max_speed_m_s = {self.max_speed_m_s}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -246,12 +257,14 @@ class SensorConfig:
     Attributes
     ----------
     preset : ``paper`` (ring sensor, one mixand) or ``forward-camera``.
-    range_m : hard range cut-off, metres.
-    fov_deg : horizontal field of view, degrees (360 for the ring sensor).
-    sigma_m : standard deviation of each detector mixand, metres.
+    range_m : hard range cut-off, metres, in (0, 50].
+    fov_deg : horizontal field of view, degrees (360 for the ring sensor), in [1, 360].
+    sigma_m : standard deviation of each detector mixand, metres, in (0, 10].
     noise_range_m, noise_range_per_m, noise_bearing_rad : range-bearing
-        measurement noise, std = noise_range_m + noise_range_per_m * range.
-    clutter_rate : Poisson false alarms per scan in the field of view.
+        measurement noise, std = noise_range_m + noise_range_per_m * range; each in [0, 1]
+        (m, m/m, rad).
+    clutter_rate : Poisson false alarms per scan in the field of view, in [0, 20], and at
+        most 100 per planning step over the team (``robots.count * clutter_rate``).
     """
 
     preset: str = "paper"
@@ -265,15 +278,14 @@ class SensorConfig:
 
     def __post_init__(self) -> None:
         if self.preset not in SENSOR_PRESETS:
-            _fail("sensor.preset", self.preset, f"must be one of {sorted(SENSOR_PRESETS)}")
-        _positive("sensor.range_m", self.range_m)
-        if not (0 < self.fov_deg <= 360):
-            _fail("sensor.fov_deg", self.fov_deg, "must be in (0, 360]")
-        _positive("sensor.sigma_m", self.sigma_m)
-        _non_negative("sensor.noise_range_m", self.noise_range_m)
-        _non_negative("sensor.noise_range_per_m", self.noise_range_per_m)
-        _non_negative("sensor.noise_bearing_rad", self.noise_bearing_rad)
-        _non_negative("sensor.clutter_rate", self.clutter_rate)
+            fail("sensor.preset", self.preset, f"must be one of {sorted(SENSOR_PRESETS)}")
+        check_positive("sensor.range_m", self.range_m)
+        check_number("sensor.fov_deg", self.fov_deg)
+        check_positive("sensor.sigma_m", self.sigma_m)
+        check_non_negative("sensor.noise_range_m", self.noise_range_m)
+        check_non_negative("sensor.noise_range_per_m", self.noise_range_per_m)
+        check_non_negative("sensor.noise_bearing_rad", self.noise_bearing_rad)
+        check_non_negative("sensor.clutter_rate", self.clutter_rate)
 
 
 SENSOR_PRESETS = ("paper", "forward-camera")
@@ -291,11 +303,14 @@ class PlannerConfig:
         or a name registered under the entry-point group ``jet_mj.planners``. The
         file is checked for the form; whether the spec imports is checked when the
         planner is built (:func:`jet_mj.planning.registry.resolve_planner`).
-    dt_s : sensing and re-planning period, seconds.
-    horizon_s : NBV horizon ``T``, a positive multiple of ``dt_s``, seconds.
+    dt_s : sensing and re-planning period, seconds, in (0, 2]; a multiple of
+        ``physics.control_dt_s``, at most ``duration_s``, and the episode is at most 36000
+        planning steps (``duration_s / dt_s``).
+    horizon_s : NBV horizon ``T``, a positive multiple of ``dt_s``, seconds, in (0, 60] and
+        at most 100 steps of ``dt_s``.
     alpha : chance-constraint level; the assigned robot sees its OI at ``t0 + T``
         with probability at least ``1 - alpha``.
-    separation_m : NBV separation ``M`` between unassigned robots, metres.
+    separation_m : NBV separation ``M`` between unassigned robots, metres, in (0, 50].
     chance_margin : JET plans its chance constraint at ``1 - alpha + chance_margin``, a
         constraint tightening that absorbs what the model leaves out (controller
         error, the bodies' keep-out, unmodelled OI accelerations); the guarantee and
@@ -307,14 +322,14 @@ class PlannerConfig:
         probability blurred by ``N(0, L^2 I)`` with ``L`` this length, metres (module
         notes of :mod:`jet_mj.planning.nbv`, "Look-ahead"). 0 is the paper's purely
         terminal objective, under which an explorer with no mass in reach has a
-        flat objective and idles.
+        flat objective and idles. In [0, 50].
     path_accel_limit_m_s2 : JET's path OCP bounds each wheel's acceleration to this, at
         the rim, m/s^2, and starts from the odometry's wheel rates (module notes of
         :mod:`jet_mj.planning.path`, "Acceleration limit"). 0, the default, is the
-        paper's kinematic unicycle; the robot model's motors give about 2.8 m/s^2.
+        paper's kinematic unicycle; the robot model's motors give about 2.8 m/s^2. In [0, 50].
     path_lateral_accel_limit_m_s2 : and keeps its centripetal acceleration ``|v omega|``
         below this, m/s^2 (an inner wheel lifts from about 6 m/s^2). 0, the default,
-        leaves turns to the wheel-rate bounds, which cap it at 1.7 m/s^2 at 1 m/s.
+        leaves turns to the wheel-rate bounds, which cap it at 1.7 m/s^2 at 1 m/s. In [0, 50].
     assignment_cost : the cost of JET's assignment edges: ``euclidean`` (the paper: the
         distance to the OI's expected position at ``t0 + T``) or ``detection`` (-ln of
         the best achievable detection probability, which accounts for the robot's
@@ -336,27 +351,31 @@ class PlannerConfig:
         if not _is_planner_spec(self.name):
             close = difflib.get_close_matches(self.name, PLANNERS, n=1)
             hint = f" (did you mean {close[0]!r}?)" if close else ""
-            _fail("planner.name", self.name, f"must be a planner name from {list(PLANNERS)}, "
-                  "an entry-point name or package.module:ClassName" + hint)
-        _positive("planner.dt_s", self.dt_s)
-        _positive("planner.horizon_s", self.horizon_s)
+            fail("planner.name", self.name, f"must be a planner name from {list(PLANNERS)}, "
+                 "an entry-point name or package.module:ClassName" + hint)
+        check_positive("planner.dt_s", self.dt_s)
+        check_positive("planner.horizon_s", self.horizon_s)
         ratio = self.horizon_s / self.dt_s
         if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
-            _fail("planner.horizon_s", self.horizon_s,
-                  f"must be a positive multiple of planner.dt_s = {self.dt_s}")
+            fail("planner.horizon_s", self.horizon_s,
+                 f"must be a positive multiple of planner.dt_s = {self.dt_s}")
+        if round(ratio) > MAX_HORIZON_STEPS:
+            fail("planner.horizon_s", self.horizon_s,
+                 f"is {round(ratio)} steps of planner.dt_s = {self.dt_s}, more than "
+                 f"{MAX_HORIZON_STEPS}")
         if not (isinstance(self.alpha, int | float) and 0.0 < self.alpha < 1.0):
-            _fail("planner.alpha", self.alpha, "must lie in the open interval (0, 1)")
-        _positive("planner.separation_m", self.separation_m)
+            fail("planner.alpha", self.alpha, "must lie in the open interval (0, 1)")
+        check_positive("planner.separation_m", self.separation_m)
         if not (isinstance(self.chance_margin, int | float)
                 and 0.0 <= self.chance_margin < 1.0):
-            _fail("planner.chance_margin", self.chance_margin, "must lie in [0, 1)")
-        _non_negative("planner.nbv_lookahead_m", self.nbv_lookahead_m)
-        _non_negative("planner.path_accel_limit_m_s2", self.path_accel_limit_m_s2)
-        _non_negative("planner.path_lateral_accel_limit_m_s2",
-                      self.path_lateral_accel_limit_m_s2)
+            fail("planner.chance_margin", self.chance_margin, "must lie in [0, 1)")
+        check_non_negative("planner.nbv_lookahead_m", self.nbv_lookahead_m)
+        check_non_negative("planner.path_accel_limit_m_s2", self.path_accel_limit_m_s2)
+        check_non_negative("planner.path_lateral_accel_limit_m_s2",
+                           self.path_lateral_accel_limit_m_s2)
         if self.assignment_cost not in ASSIGNMENT_COSTS:
-            _fail("planner.assignment_cost", self.assignment_cost,
-                  f"choose from {list(ASSIGNMENT_COSTS)}")
+            fail("planner.assignment_cost", self.assignment_cost,
+                 f"choose from {list(ASSIGNMENT_COSTS)}")
 
     @property
     def horizon_steps(self) -> int:
@@ -384,20 +403,23 @@ class PhysicsConfig:
 
     Attributes
     ----------
-    sim_dt_s : MuJoCo time step, seconds; ``planner.dt_s`` must be a multiple of it.
-    control_dt_s : trajectory-tracker period, seconds (a multiple of ``sim_dt_s``).
+    sim_dt_s : MuJoCo time step, seconds, in [1e-4, 0.02]; ``planner.dt_s`` must be a
+        multiple of it, and an episode is at most 1.8 million MuJoCo steps
+        (``duration_s / sim_dt_s``: an hour at the default 2 ms).
+    control_dt_s : trajectory-tracker period, seconds (a multiple of ``sim_dt_s``), in
+        [1e-4, 0.5].
     """
 
     sim_dt_s: float = 0.002
     control_dt_s: float = 0.02
 
     def __post_init__(self) -> None:
-        _positive("physics.sim_dt_s", self.sim_dt_s)
-        _positive("physics.control_dt_s", self.control_dt_s)
+        check_positive("physics.sim_dt_s", self.sim_dt_s)
+        check_positive("physics.control_dt_s", self.control_dt_s)
         ratio = self.control_dt_s / self.sim_dt_s
         if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
-            _fail("physics.control_dt_s", self.control_dt_s,
-                  f"must be a positive multiple of physics.sim_dt_s = {self.sim_dt_s}")
+            fail("physics.control_dt_s", self.control_dt_s,
+                 f"must be a positive multiple of physics.sim_dt_s = {self.sim_dt_s}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -406,18 +428,19 @@ class EstimationConfig:
 
     Attributes
     ----------
-    wheel_speed_noise_std_rad_s : std of each odometry wheel-speed reading, rad/s.
-    fix_std_m : std of each coordinate of a position fix, metres.
-    fix_rate_hz : position fixes per second (0: odometry only).
+    wheel_speed_noise_std_rad_s : std of each odometry wheel-speed reading, rad/s, in (0, 10].
+    fix_std_m : std of each coordinate of a position fix, metres, in (0, 10].
+    fix_rate_hz : position fixes per second (0: odometry only), in [0, 100].
     slip_noise_xy_m2_s, slip_noise_theta_rad2_s : white-noise intensities the
         EKF adds for what odometry misses (wheel slip, tyre compression), per
-        axis, m^2/s and rad^2/s; calibrated against MuJoCo (tests/test_estimation_physics.py).
+        axis, m^2/s and rad^2/s, each in [0, 1]; calibrated against MuJoCo
+        (tests/test_estimation_physics.py).
     loss_threshold_m2 : a track whose position covariance has a spectral norm
-        above this is lost (the paper's 0.27 m^2 "two sensor radii").
-    loss_timeout_s : ... or when it has gone unseen this long, seconds.
-    untracked_max_components : size of the untracked-OI mixture.
+        above this is lost (the paper's 0.27 m^2 "two sensor radii"), in (0, 100].
+    loss_timeout_s : ... or when it has gone unseen this long, seconds, in (0, 3600].
+    untracked_max_components : size of the untracked-OI mixture, an integer in [1, 256].
     untracked_diffusion_m2_s : random-walk variance rate of an untracked OI's
-        position per axis, m^2/s (the belief has no velocity state).
+        position per axis, m^2/s (the belief has no velocity state), in [0, 10].
     track_walls : if true (default), each track's Kalman prediction is reflected
         at the arena walls (shrunk by ``targets.radius_m``), as the OIs bounce off
         them. False is the paper's unbounded constant-velocity model, whose tracks
@@ -438,34 +461,44 @@ class EstimationConfig:
     track_walls: bool = True
 
     def __post_init__(self) -> None:
-        _positive("estimation.wheel_speed_noise_std_rad_s", self.wheel_speed_noise_std_rad_s)
-        _positive("estimation.fix_std_m", self.fix_std_m)
-        _non_negative("estimation.fix_rate_hz", self.fix_rate_hz)
-        _non_negative("estimation.slip_noise_xy_m2_s", self.slip_noise_xy_m2_s)
-        _non_negative("estimation.slip_noise_theta_rad2_s", self.slip_noise_theta_rad2_s)
-        _positive("estimation.loss_threshold_m2", self.loss_threshold_m2)
-        _positive("estimation.loss_timeout_s", self.loss_timeout_s)
-        if self.untracked_max_components < 1:
-            _fail("estimation.untracked_max_components", self.untracked_max_components,
-                  "must be an integer >= 1")
-        _non_negative("estimation.untracked_diffusion_m2_s", self.untracked_diffusion_m2_s)
+        check_positive("estimation.wheel_speed_noise_std_rad_s", self.wheel_speed_noise_std_rad_s)
+        check_positive("estimation.fix_std_m", self.fix_std_m)
+        check_non_negative("estimation.fix_rate_hz", self.fix_rate_hz)
+        check_non_negative("estimation.slip_noise_xy_m2_s", self.slip_noise_xy_m2_s)
+        check_non_negative("estimation.slip_noise_theta_rad2_s", self.slip_noise_theta_rad2_s)
+        check_positive("estimation.loss_threshold_m2", self.loss_threshold_m2)
+        check_positive("estimation.loss_timeout_s", self.loss_timeout_s)
+        check_number("estimation.untracked_max_components", self.untracked_max_components,
+                     integer=True)
+        check_non_negative("estimation.untracked_diffusion_m2_s", self.untracked_diffusion_m2_s)
 
 
 @dataclass(frozen=True, kw_only=True)
 class PriorComponent:
-    """One Gaussian of a given untracked-OI prior (weights are normalised later)."""
+    """One Gaussian of a given untracked-OI prior (weights are normalised later).
+
+    Attributes
+    ----------
+    weight : relative weight, in (0, 1e6].
+    mean_m : (x, y) of its mean, metres, each in [-1000, 1000].
+    cov_m2 : its 2x2 covariance, m^2: symmetric, eigenvalues in [1e-6, 1e4].
+    """
 
     weight: float
     mean_m: tuple[float, float]
     cov_m2: tuple[tuple[float, float], tuple[float, float]]
 
     def __post_init__(self) -> None:
-        _positive("prior.components.weight", self.weight)
+        check_positive("prior.components.weight", self.weight)
+        check_number("prior.components.mean_m[0]", self.mean_m[0])
+        check_number("prior.components.mean_m[1]", self.mean_m[1])
         cov = np.asarray(self.cov_m2, dtype=float)
-        if cov.shape != (2, 2) or not np.allclose(cov, cov.T) or np.any(
-                np.linalg.eigvalsh(cov) <= 0):
-            _fail("prior.components.cov_m2", [list(r) for r in self.cov_m2],
-                  "must be a symmetric positive definite 2x2 matrix")
+        lo, hi = LIMITS["prior.components.cov_m2"]
+        if cov.shape != (2, 2) or not np.all(np.abs(cov) <= hi) or \
+                not np.allclose(cov, cov.T) or np.any(np.linalg.eigvalsh(cov) < lo):
+            fail("prior.components.cov_m2", [list(r) for r in self.cov_m2],
+                 f"must be a symmetric positive definite 2x2 matrix with eigenvalues in "
+                 f"[{lo:g}, {hi:g}] m^2")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -476,12 +509,13 @@ class PriorConfig:
     ----------
     kind : ``uniform`` (over the free arena, away from the robots' start), or
         ``mixture`` (only the given components).
-    exclusion_radius_m : for ``uniform``, no prior mass within this distance of a start pose.
-    components : Gaussians of the prior. With ``kind = "uniform"`` they are mixed
+    exclusion_radius_m : for ``uniform``, no prior mass within this distance of a start pose,
+        m, in [0, 50]; some of the arena must stay outside it.
+    components : Gaussians of the prior (at most 256). With ``kind = "uniform"`` they are mixed
         with the uniform part, which keeps the weight ``uniform_weight`` (study 1's
         "nearly uniform except for a peak").
     uniform_weight : weight of the uniform part when components are given, in (0, 1].
-    expected_count : prior expected number of OIs (the paper's m is unknown);
+    expected_count : prior expected number of OIs (the paper's m is unknown), at most 100;
         negative means "use targets.count".
     """
 
@@ -493,15 +527,19 @@ class PriorConfig:
 
     def __post_init__(self) -> None:
         if self.kind not in ("uniform", "mixture"):
-            _fail("prior.kind", self.kind, "must be 'uniform' or 'mixture'")
-        _non_negative("prior.exclusion_radius_m", self.exclusion_radius_m)
+            fail("prior.kind", self.kind, "must be 'uniform' or 'mixture'")
+        check_non_negative("prior.exclusion_radius_m", self.exclusion_radius_m)
+        check_number("prior.expected_count", self.expected_count)
+        if len(self.components) > MAX_PRIOR_COMPONENTS:
+            fail("prior.components", len(self.components),
+                 f"at most {MAX_PRIOR_COMPONENTS} components")
         if not (0.0 < self.uniform_weight <= 1.0):
-            _fail("prior.uniform_weight", self.uniform_weight, "must lie in (0, 1]")
+            fail("prior.uniform_weight", self.uniform_weight, "must lie in (0, 1]")
         if self.kind == "uniform" and self.components and self.uniform_weight == 1.0:
-            _fail("prior.uniform_weight", self.uniform_weight,
-                  "must be below 1 when prior.components are given with kind = 'uniform'")
+            fail("prior.uniform_weight", self.uniform_weight,
+                 "must be below 1 when prior.components are given with kind = 'uniform'")
         if self.kind == "mixture" and not self.components:
-            _fail("prior.components", [], "prior.kind = 'mixture' needs at least one component")
+            fail("prior.components", [], "prior.kind = 'mixture' needs at least one component")
 
 
 FAULT_KINDS: dict[str, tuple[str, ...]] = {
@@ -531,21 +569,25 @@ class FaultConfig:
     kind : ``sensor_dropout``, ``robot_failure``, ``solver_failure``,
         ``measurement_corruption``, ``target_burst``, ``extra_targets``,
         ``fix_loss`` or ``odometry_bias``.
-    start_s : when the fault starts, seconds of simulated time.
-    duration_s : how long it lasts, seconds (> 0; it may outlast the episode).
+    start_s : when the fault starts, seconds of simulated time, in [0, 3600].
+    duration_s : how long it lasts, seconds, in (0, 1e6] (it may outlast the episode).
     robot : the robot it hits; ``-1`` (all robots) only for
         ``measurement_corruption`` and ``fix_loss``.
     target : the OI of a ``target_burst``.
-    factor : a ``target_burst`` OI moves at ``factor`` times its modelled speed (> 1).
+    factor : a ``target_burst`` OI moves at ``factor`` times its modelled speed, in (1, 100].
     mode : ``measurement_corruption`` values: ``nan``, ``inf`` or ``outlier``
         (finite, 1e3 to 1e6 m away).
     channel : what ``measurement_corruption`` corrupts: ``detections``
         (one extra corrupt detection per robot and step), ``fixes`` (every due
         position fix replaced) or ``both``.
     solver : which ``solver_failure`` solver fails: ``path``, ``nbv`` or ``both``.
-    count : number of extra OIs of ``extra_targets`` (>= 1); they enter the
-        arena at ``start_s`` and leave it at the end of the window.
-    bias_rad_s : (left, right) bias added to the measured wheel speeds, rad/s.
+    count : number of extra OIs of ``extra_targets``, in [1, 64]; they enter the
+        arena at ``start_s`` and leave it at the end of the window. They must fit
+        (``targets.count``).
+    bias_rad_s : (left, right) bias added to the measured wheel speeds, rad/s, each in
+        [-100, 100].
+
+    A scenario has at most 64 faults.
     """
 
     kind: str = ""
@@ -572,7 +614,17 @@ class FaultConfig:
 
 @dataclass(frozen=True, kw_only=True)
 class Scenario:
-    """Everything that defines one episode. See the section classes for units."""
+    """Everything that defines one episode. See the section classes for units.
+
+    Attributes
+    ----------
+    name, description : free text (any Unicode; control characters are escaped when
+        written back).
+    seed : root seed, an integer >= 0.
+    duration_s : simulated seconds, in (0, 3600], at least ``planner.dt_s``; at most 36000
+        planning steps and 1.8 million MuJoCo steps.
+    obstacles : at most 64 boxes.
+    """
 
     name: str = "custom"
     description: str = ""
@@ -620,37 +672,40 @@ def _convert(value: Any, hint: Any, path: str) -> Any:
     origin = typing.get_origin(hint)
     if dataclasses.is_dataclass(hint):
         if not isinstance(value, Mapping):
-            _fail(path, value, "must be a table")
+            fail(path, value, "must be a table")
         return _build(hint, value, path)
     if origin is tuple:
         args = typing.get_args(hint)
         if not isinstance(value, list | tuple):
-            _fail(path, value, f"must be an array, not {type(value).__name__}")
+            fail(path, value, f"must be an array, not {type(value).__name__}")
         if len(args) == 2 and args[1] is Ellipsis:
             return tuple(_convert(v, args[0], f"{path}[{k}]") for k, v in enumerate(value))
         if len(value) != len(args):
-            _fail(path, list(value), f"must have exactly {len(args)} entries")
+            fail(path, list(value), f"must have exactly {len(args)} entries")
         return tuple(_convert(v, a, f"{path}[{k}]") for k, (v, a) in
                      enumerate(zip(value, args, strict=True)))
     if origin in (typing.Union, types.UnionType):
         raise TypeError(f"unsupported union hint at {path}")  # not used in the schema
     if hint is bool:
         if not isinstance(value, bool):
-            _fail(path, value, "must be true or false")
+            fail(path, value, "must be true or false")
         return value
     if hint is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            _fail(path, value, "must be an integer")
+            fail(path, value, "must be an integer")
         return value
     if hint is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
-            _fail(path, value, "must be a number")
+            fail(path, value, "must be a number")
         if not math.isfinite(value):
-            _fail(path, value, "must be finite")
+            fail(path, value, "must be finite")
         return float(value)
     if hint is str:
         if not isinstance(value, str):
-            _fail(path, value, "must be a string")
+            fail(path, value, "must be a string")
+        if any(0xD800 <= ord(c) <= 0xDFFF for c in value):
+            fail(path, value, "must be Unicode text (it holds a lone surrogate, as from "
+                 "bytes that are not UTF-8)")
         return value
     raise TypeError(f"unsupported type hint {hint!r} at {path}")
 
@@ -684,92 +739,130 @@ def _check_consistency(s: Scenario) -> None:
     """Checks that span sections."""
     n, m = s.robots.count, s.targets.count
     if m > n and not s.targets.allow_more_than_robots:
-        _fail("targets.count", m, f"exceeds robots.count = {n}: the paper's assignment needs "
-              "m <= n (set targets.allow_more_than_robots = true to run outside the guarantee)")
+        fail("targets.count", m, f"exceeds robots.count = {n}: the paper's assignment needs "
+             "m <= n (set targets.allow_more_than_robots = true to run outside the guarantee)")
     steps = s.planner.dt_s / s.physics.control_dt_s
     if abs(steps - round(steps)) > 1e-6 or steps < 1 - 1e-9:
-        _fail("planner.dt_s", s.planner.dt_s,
-              f"must be a multiple of physics.control_dt_s = {s.physics.control_dt_s}")
-    _positive("duration_s", s.duration_s)
-    if isinstance(s.seed, bool) or s.seed < 0:
-        _fail("seed", s.seed, "must be a non-negative integer")
+        fail("planner.dt_s", s.planner.dt_s,
+             f"must be a multiple of physics.control_dt_s = {s.physics.control_dt_s}")
+    check_positive("duration_s", s.duration_s)
+    check_number("seed", s.seed, integer=True)
+    check_budgets(s)
     margin = s.robots.footprint_radius_m
     for k, ob in enumerate(s.obstacles):
         lo = np.asarray(ob.center_m) - ob.half_size_m
         hi = np.asarray(ob.center_m) + ob.half_size_m
         xmin, xmax, ymin, ymax = s.arena.bounds
         if lo[0] < xmin or lo[1] < ymin or hi[0] > xmax or hi[1] > ymax:
-            _fail(f"obstacles[{k}].center_m", list(ob.center_m), "obstacle leaves the arena")
+            fail(f"obstacles[{k}].center_m", list(ob.center_m), "obstacle leaves the arena")
     poses = np.asarray(s.robots.poses, dtype=float).reshape(-1, 3)
     for k, p in enumerate(poses):
         where = f"robots.poses[{k}]"
         if not s.arena.contains(p[:2], margin):
-            _fail(where, p.tolist(), f"is outside the arena (or within the robot footprint "
-                  f"{margin} m of a wall)")
+            fail(where, p.tolist(), f"is outside the arena (or within the robot footprint "
+                 f"{margin} m of a wall)")
         for j, ob in enumerate(s.obstacles):
             if ob.contains(p[:2], margin):
-                _fail(where, p.tolist(), f"is inside obstacles[{j}] (with the footprint margin)")
+                fail(where, p.tolist(), f"is inside obstacles[{j}] (with the footprint margin)")
     for a in range(len(poses)):
         for b in range(a + 1, len(poses)):
             d = float(np.hypot(*(poses[a, :2] - poses[b, :2])))
             if d < 2 * margin:
-                _fail(f"robots.poses[{b}]", poses[b].tolist(),
-                      f"is {d:.3f} m from robots.poses[{a}], closer than two footprint radii "
-                      f"({2 * margin} m)")
+                fail(f"robots.poses[{b}]", poses[b].tolist(),
+                     f"is {d:.3f} m from robots.poses[{a}], closer than two footprint radii "
+                     f"({2 * margin} m)")
     states = np.asarray(s.targets.states, dtype=float).reshape(-1, 4)
+    radius = s.targets.radius_m
     for k, st in enumerate(states):
         where = f"targets.states[{k}]"
-        if not s.arena.contains(st[:2], s.targets.radius_m):
-            _fail(where, st.tolist(), "is outside the arena")
+        if not s.arena.contains(st[:2], radius):
+            fail(where, st.tolist(), "is outside the arena")
         for j, ob in enumerate(s.obstacles):
-            if ob.contains(st[:2], s.targets.radius_m):
-                _fail(where, st.tolist(), f"is inside obstacles[{j}]")
+            if ob.contains(st[:2], radius):
+                fail(where, st.tolist(), f"is inside obstacles[{j}]")
+        for j in range(k):
+            d = float(np.hypot(*(st[:2] - states[j, :2])))
+            if d < 2 * radius:
+                fail(where, st.tolist(), f"is {d:.3f} m from targets.states[{j}], closer than "
+                     f"two OI radii ({2 * radius} m)")
+        if s.targets.solid:
+            for j, p in enumerate(poses):
+                d = float(np.hypot(*(st[:2] - p[:2])))
+                if d < radius + margin:
+                    fail(where, st.tolist(), f"is {d:.3f} m from robots.poses[{j}]: inside "
+                         f"the robot (radius {radius} m + footprint {margin} m)")
+    _check_exclusion(s, poses)
     _check_faults(s)
+
+
+def _check_exclusion(s: Scenario, poses: np.ndarray) -> None:
+    """A ``uniform`` prior keeps some mass outside ``prior.exclusion_radius_m`` of the
+    start poses: the cell centres of its lattice (about 1 m cells,
+    :meth:`jet_mj.belief.untracked.UntrackedBelief.uniform_prior`) are not all excluded."""
+    p = s.prior
+    if p.kind != "uniform" or p.exclusion_radius_m <= 0 or not len(poses):
+        return
+    xmin, xmax, ymin, ymax = s.arena.bounds
+    nx, ny = max(1, round(xmax - xmin)), max(1, round(ymax - ymin))
+    gx = xmin + (xmax - xmin) / nx * (np.arange(nx) + 0.5)
+    gy = ymin + (ymax - ymin) / ny * (np.arange(ny) + 0.5)
+    cells = np.stack(np.meshgrid(gx, gy, indexing="ij"), -1).reshape(-1, 2)
+    d = np.linalg.norm(cells[:, None] - poses[None, :, :2], axis=-1)
+    if not np.any(np.all(d >= p.exclusion_radius_m, axis=1)):
+        fail("prior.exclusion_radius_m", p.exclusion_radius_m,
+             "excludes the whole arena around the start poses: no prior mass is left")
 
 
 def _check_faults(s: Scenario) -> None:
     """The ``[[faults]]`` entries: kind, window and the kind's own fields."""
     n, m = s.robots.count, s.targets.count
     defaults = FaultConfig()
+    if len(s.faults) > MAX_FAULTS:
+        fail("faults", len(s.faults), f"at most {MAX_FAULTS} faults")
     for k, f in enumerate(s.faults):
         where = f"faults[{k}]"
         if f.kind not in FAULT_KINDS:
             close = difflib.get_close_matches(f.kind, list(FAULT_KINDS), n=1)
             hint = f" (did you mean {close[0]!r}?)" if close else ""
-            _fail(f"{where}.kind", f.kind, f"must be one of {list(FAULT_KINDS)}" + hint)
-        _non_negative(f"{where}.start_s", f.start_s)
-        _positive(f"{where}.duration_s", f.duration_s)
+            fail(f"{where}.kind", f.kind, f"must be one of {list(FAULT_KINDS)}" + hint)
+        check_non_negative(f"{where}.start_s", f.start_s)
+        check_positive(f"{where}.duration_s", f.duration_s)
         own = FAULT_KINDS[f.kind]
         for name in ("robot", "target", "factor", "mode", "channel", "solver", "count",
                      "bias_rad_s"):
             if name not in own and getattr(f, name) != getattr(defaults, name):
-                _fail(f"{where}.{name}", getattr(f, name),
-                      f"not used by kind {f.kind!r} (its fields: {list(own)})")
+                fail(f"{where}.{name}", getattr(f, name),
+                     f"not used by kind {f.kind!r} (its fields: {list(own)})")
         if "robot" in own:
             all_ok = f.kind in ("measurement_corruption", "fix_loss")
             lo = FAULT_ALL_ROBOTS if all_ok else 0
             if not lo <= f.robot < n:
                 span = "-1 (all) or " if all_ok else ""
-                _fail(f"{where}.robot", f.robot,
-                      f"must be {span}a robot index in [0, {n}) (robots.count = {n})")
+                fail(f"{where}.robot", f.robot,
+                     f"must be {span}a robot index in [0, {n}) (robots.count = {n})")
         if f.kind == "target_burst":
             if not 0 <= f.target < m:
-                _fail(f"{where}.target", f.target,
-                      f"must be an OI index in [0, {m}) (targets.count = {m})")
-            if not (math.isfinite(f.factor) and f.factor > 1.0):
-                _fail(f"{where}.factor", f.factor, "must be a finite number > 1")
+                fail(f"{where}.target", f.target,
+                     f"must be an OI index in [0, {m}) (targets.count = {m})")
+            if not (math.isfinite(f.factor) and 1.0 < f.factor <= LIMITS["faults.factor"][1]):
+                fail(f"{where}.factor", f.factor,
+                     f"must be a finite number in (1, {LIMITS['faults.factor'][1]:g}]")
         if f.kind == "measurement_corruption":
             if f.mode not in ("nan", "inf", "outlier"):
-                _fail(f"{where}.mode", f.mode, "must be 'nan', 'inf' or 'outlier'")
+                fail(f"{where}.mode", f.mode, "must be 'nan', 'inf' or 'outlier'")
             if f.channel not in ("detections", "fixes", "both"):
-                _fail(f"{where}.channel", f.channel,
-                      "must be 'detections', 'fixes' or 'both'")
+                fail(f"{where}.channel", f.channel,
+                     "must be 'detections', 'fixes' or 'both'")
         if f.kind == "solver_failure" and f.solver not in ("path", "nbv", "both"):
-            _fail(f"{where}.solver", f.solver, "must be 'path', 'nbv' or 'both'")
-        if f.kind == "extra_targets" and not 1 <= f.count <= 64:
-            _fail(f"{where}.count", f.count, "must be an integer in [1, 64]")
-        if f.kind == "odometry_bias" and not any(f.bias_rad_s):
-            _fail(f"{where}.bias_rad_s", list(f.bias_rad_s), "must not be all zero")
+            fail(f"{where}.solver", f.solver, "must be 'path', 'nbv' or 'both'")
+        if f.kind == "extra_targets":
+            check_number(f"{where}.count", f.count, integer=True)
+        if f.kind == "odometry_bias":
+            check_number(f"{where}.bias_rad_s[0]", f.bias_rad_s[0])
+            check_number(f"{where}.bias_rad_s[1]", f.bias_rad_s[1])
+            if not any(f.bias_rad_s):
+                fail(f"{where}.bias_rad_s", list(f.bias_rad_s), "must not be all zero")
+    check_extra_targets(s)
 
 def parse_override(text: str) -> tuple[list[str], Any]:
     """Parse ``--set key.path=value``; the value is read as a TOML value, else a string."""
@@ -779,10 +872,16 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     key = key.strip()
     if not key or any(not part for part in key.split(".")):
         raise ScenarioError(f"--set {text!r}: empty key")
+    if len(key.split(".")) > MAX_NESTING:
+        raise ScenarioError(f"--set {key[:40]!r}...: key nested deeper than {MAX_NESTING} "
+                            "levels")
     try:
         value = tomllib.loads(f"v = {raw}")["v"]
     except tomllib.TOMLDecodeError:
         value = raw
+    except RecursionError:
+        raise ScenarioError(f"--set {key}: value nested too deeply") from None
+    check_nesting(f"--set {key}", value)
     return key.split("."), value
 
 
@@ -790,6 +889,7 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
     """Return a copy of ``data`` with each ``KEY=VALUE`` override applied."""
     import copy
 
+    check_nesting("scenario", data)  # deepcopy recurses
     out = copy.deepcopy(data)
     for text in overrides:
         parts, value = parse_override(text)
@@ -822,12 +922,22 @@ def read_scenario_table(name_or_path: str) -> dict[str, Any]:
             raise ScenarioError(f"scenario {name_or_path!r}: no such file or bundled scenario"
                                 + hint)
     try:
-        with path.open("rb") as fh:
-            return tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: TOML syntax error: {exc}") from None
+        raw = path.read_bytes()
     except OSError as exc:
         raise ScenarioError(f"{path}: cannot read: {exc.strerror}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{path}: not UTF-8 text (byte {exc.start + 1} is "
+                            f"0x{raw[exc.start]:02x}); TOML files are UTF-8") from None
+    try:
+        table = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: TOML syntax error: {exc}") from None
+    except RecursionError:
+        raise ScenarioError(f"{path}: tables and arrays nested too deeply") from None
+    check_nesting(str(path), table)
+    return table
 
 
 def load_scenario(name_or_path: str, overrides: list[str] | None = None) -> Scenario:
@@ -862,40 +972,51 @@ def resolve(scenario: Scenario, rng: np.random.Generator, max_tries: int = 10_00
         return bool(s.arena.contains(xy, pad)) and not any(
             ob.contains(xy, pad) for ob in s.obstacles)
 
+    given_ois = np.asarray(targets.states, dtype=float).reshape(-1, 4)[:, :2]
+
+    def clear_of_ois(xy: np.ndarray) -> bool:  # a drawn robot never starts on a given OI
+        return not targets.solid or not len(given_ois) or bool(np.all(
+            np.hypot(*(given_ois - xy).T) >= margin + targets.radius_m))
+
     poses = [tuple(p) for p in robots.poses]
     if not poses:
         spacing = max(robots.min_spacing_m, 2 * margin)
         placed: list[np.ndarray] = []
         for _ in range(max_tries):
             xy = rng.uniform([xmin, ymin], [xmax, ymax])
-            if free(xy, margin) and all(np.hypot(*(xy - q)) >= spacing for q in placed):
+            if free(xy, margin) and all(np.hypot(*(xy - q)) >= spacing for q in placed) \
+                    and clear_of_ois(xy):
                 placed.append(xy)
                 if len(placed) == robots.count:
                     break
         if len(placed) < robots.count:
-            _fail("robots.min_spacing_m", robots.min_spacing_m,
-                  f"cannot place {robots.count} robots this far apart in the free arena")
+            fail("robots.min_spacing_m", robots.min_spacing_m,
+                 f"cannot place {robots.count} robots this far apart in the free arena")
         poses = [(float(p[0]), float(p[1]), float(rng.uniform(-math.pi, math.pi)))
                  for p in placed]
 
     states = [tuple(st) for st in targets.states]
     if not states and targets.count:
         robot_xy = np.asarray(poses)[:, :2]
+        # Never inside a robot, whatever min_robot_distance_m (a solid OI there is refused).
+        keep_m = max(targets.min_robot_distance_m,
+                     margin + targets.radius_m if targets.solid else 0.0)
         for _ in range(max_tries):
             xy = rng.uniform([xmin, ymin], [xmax, ymax])
-            far = np.all(np.hypot(*(robot_xy - xy).T) >= targets.min_robot_distance_m)
+            far = np.all(np.hypot(*(robot_xy - xy).T) >= keep_m)
             apart = all(np.hypot(xy[0] - q[0], xy[1] - q[1]) >= 2 * targets.radius_m + 0.1
                         for q in states)
-            if free(xy, targets.radius_m + 0.05) and far and apart:
-                speed = rng.uniform(*targets.initial_speed_m_s)
+            if free(xy, targets.radius_m + OI_PAD_M) and far and apart:
+                # + 0.0 makes a -0.0 bound 0.0, which numpy's uniform refuses as high < low
+                speed = rng.uniform(*(b + 0.0 for b in targets.initial_speed_m_s))
                 heading = rng.uniform(-math.pi, math.pi)
                 states.append((float(xy[0]), float(xy[1]), float(speed * math.cos(heading)),
                                float(speed * math.sin(heading))))
                 if len(states) == targets.count:
                     break
         if len(states) < targets.count:
-            _fail("targets.min_robot_distance_m", targets.min_robot_distance_m,
-                  f"cannot place {targets.count} OIs this far from the robots")
+            fail("targets.min_robot_distance_m", targets.min_robot_distance_m,
+                 f"cannot place {targets.count} OIs this far from the robots")
     resolved = dataclasses.replace(
         s,
         robots=dataclasses.replace(robots, poses=tuple(poses)),
@@ -910,50 +1031,59 @@ def resolve(scenario: Scenario, rng: np.random.Generator, max_tries: int = 10_00
 # ---------------------------------------------------------------------------
 
 
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        return repr(value)  # shortest round-trip representation
-    if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
-    if isinstance(value, tuple | list):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise TypeError(f"cannot write {value!r} as TOML")
-
-
-def _table_lines(obj: Any) -> list[str]:
-    lines = []
-    for f in dataclasses.fields(obj):
-        value = getattr(obj, f.name)
-        if dataclasses.is_dataclass(value) or (
-                isinstance(value, tuple) and value and dataclasses.is_dataclass(value[0])):
-            continue
-        lines.append(f"{f.name} = {_toml_value(value)}")
-    return lines
-
-
 def to_dict(scenario: Scenario) -> dict[str, Any]:
     """The scenario as plain nested dicts/lists (for metrics and recordings)."""
     return dataclasses.asdict(scenario)
 
 
+def scenario_difference(old: Scenario, new: Scenario) -> str | None:
+    """The first field in which two scenarios differ, as ``path old, not new``, or None.
+
+    Examples
+    --------
+    >>> scenario_difference(Scenario(duration_s=1.0), Scenario(duration_s=3.0))
+    'duration_s 1.0, not 3.0'
+    """
+    def flat(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for k, v in d.items():
+            where = f"{prefix}{k}"
+            out.update(flat(v, where + ".") if isinstance(v, Mapping) else {where: v})
+        return out
+
+    a, b = flat(to_dict(old)), flat(to_dict(new))
+    for key in [*a, *(k for k in b if k not in a)]:
+        if a.get(key) != b.get(key):
+            return f"{key} {a.get(key)!r}, not {b.get(key)!r}"
+    return None
+
+
+def scenario_from_toml(text: str, where: str) -> Scenario:
+    """A scenario from TOML text (a stored snapshot); errors name ``where``."""
+    try:
+        table = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{where}: TOML syntax error: {exc}") from None
+    except RecursionError:
+        raise ScenarioError(f"{where}: tables and arrays nested too deeply") from None
+    check_nesting(where, table)
+    return scenario_from_dict(table)
+
+
 def dump_scenario(scenario: Scenario) -> str:
     """TOML text for ``scenario``; :func:`scenario_from_dict` of it gives it back."""
     lines = [f"# jet-mj scenario (schema {SCHEMA_VERSION})"]
-    lines += _table_lines(scenario)
+    lines += table_lines(scenario)
     for section in _SECTION_TYPES:
         sub = getattr(scenario, section)
-        lines += ["", f"[{section}]"] + _table_lines(sub)
+        lines += ["", f"[{section}]"] + table_lines(sub)
         if section == "prior":
             for comp in sub.components:
-                lines += ["", "[[prior.components]]"] + _table_lines(comp)
+                lines += ["", "[[prior.components]]"] + table_lines(comp)
     for ob in scenario.obstacles:
-        lines += ["", "[[obstacles]]"] + _table_lines(ob)
+        lines += ["", "[[obstacles]]"] + table_lines(ob)
     for fault in scenario.faults:
         own = ("kind", "start_s", "duration_s", *FAULT_KINDS.get(fault.kind, ()))
-        lines += ["", "[[faults]]"] + [line for line in _table_lines(fault)
+        lines += ["", "[[faults]]"] + [line for line in table_lines(fault)
                                        if line.split(" = ", 1)[0] in own]
     return "\n".join(lines) + "\n"

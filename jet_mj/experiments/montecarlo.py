@@ -7,11 +7,18 @@ never changes the earlier ones.
 
 ``DIR/runs.jsonl`` gets one line per finished run, appended and fsynced as it
 finishes: a killed sweep loses at most the runs in flight, and running the
-same command again resumes it. A damaged line (truncated by a crash, edited
-by hand) is reported with its line number and that run is done again; it is
-never skipped silently. ``DIR/summary.json`` (atomic) aggregates the runs;
-``DIR/comparison.md`` and ``DIR/comparison.png`` (atomic, rewritten with it)
-set the planners side by side.
+same command again resumes it. A damaged line is reported, kept and its run
+done again, never skipped silently (:mod:`jet_mj.experiments.run_lines`).
+
+``DIR/manifest.json`` says what the sweep is, and a resume is checked against
+it: what must match and what may differ is in
+:mod:`jet_mj.experiments.sweep_manifest`. ``--force-new`` moves the old sweep to
+``DIR/previous-<n>/``.
+
+A planner given twice is refused: it would run every episode twice.
+
+``DIR/summary.json`` (atomic) aggregates the runs; ``DIR/comparison.md`` and
+``DIR/comparison.png`` (atomic, rewritten with it) set the planners side by side.
 
 Backends: ``process`` (a local process pool) and ``ray`` (optional extra,
 ``pip install jet-mj[ray]``; connects to a running cluster when
@@ -20,13 +27,11 @@ Backends: ``process`` (a local process pool) and ``ray`` (optional extra,
 
 from __future__ import annotations
 
-import json
 import math
 import os
-import sys
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -35,12 +40,31 @@ import numpy as np
 
 from jet_mj import interrupts
 from jet_mj.atomic_io import write_json_atomic
-from jet_mj.experiments.comparison import write_comparison
+from jet_mj.experiments.comparison import COMPARISON_MD, COMPARISON_PNG, write_comparison
+from jet_mj.experiments.run_lines import (
+    DAMAGED_FILE,
+    RUNS_FILE,
+    append_line,
+    is_int,
+    read_runs,
+    set_damage_aside,
+)
+from jet_mj.experiments.sweep_manifest import (
+    MANIFEST_FILE,
+    check_manifest,
+    merged_manifest,
+    move_aside,
+    sweep_manifest,
+)
 from jet_mj.planning.registry import check_planner_spec
 from jet_mj.scenario import ScenarioError, load_scenario
 
-RUNS_FILE = "runs.jsonl"
 SUMMARY_FILE = "summary.json"
+#: The files of one sweep; ``--force-new`` moves them aside together.
+SWEEP_FILES = (MANIFEST_FILE, RUNS_FILE, DAMAGED_FILE, SUMMARY_FILE, COMPARISON_MD,
+               COMPARISON_PNG)
+#: The most runs per planner a sweep takes (the child seeds are made up front).
+MAX_RUNS = 100_000
 # Per-planner summary fields made of the runs' timings (machine-dependent).
 SUMMARY_TIMING_FIELDS = ("planner_ms_p50_median", "realtime_factor_median")
 
@@ -104,160 +128,6 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
     return {**base, "status": "ok", "metrics": result.metrics}
 
 
-@dataclass(frozen=True, kw_only=True)
-class ResumeState:
-    """What an existing ``runs.jsonl`` holds.
-
-    Attributes
-    ----------
-    done : (planner, index) -> the run's line.
-    damaged : 1-based numbers of lines that could not be read.
-    reasons : line number -> why it is damaged (one line, for the report).
-    damaged_text : line number -> the damaged line as read (kept in ``runs.jsonl.damaged``).
-    unterminated : the last line is good but lacks its newline (killed between
-        the two); the file is rewritten before anything is appended to it.
-    """
-
-    done: dict[tuple[str, int], dict[str, Any]]
-    damaged: tuple[int, ...]
-    reasons: dict[int, str] = field(default_factory=dict)
-    damaged_text: dict[int, str] = field(default_factory=dict)
-    unterminated: bool = False
-
-
-# What summarise() reads from an "ok" line's metrics, and the JSON types it needs.
-_NUMBER, _INT, _OPT_NUMBER, _BOOL_LIST = "a number", "an integer", "a number or null", \
-    "a list of booleans"
-_SUMMARY_FIELDS = {
-    "horizon_checks": _INT, "solver_failures": _INT, "solver_solves": _INT,
-    "track_losses": _INT, "track_loss_rate_per_min": _NUMBER, "cov_norm_mean_m2": _NUMBER,
-    "planner_ms_p50": _NUMBER, "realtime_factor": _NUMBER,
-    "horizon_detect_rate": _OPT_NUMBER, "all_discovered_time_s": _OPT_NUMBER,
-    "tracked_at_end": _BOOL_LIST,
-}
-
-
-def _is_int(v: Any) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
-
-
-def _is_number(v: Any) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def _non_finite_path(obj: Any, where: str) -> str | None:
-    """Where a non-finite float hides in a parsed line (``1e999`` parses as inf)."""
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return where
-    if isinstance(obj, dict):
-        for k, v in obj.items():
-            hit = _non_finite_path(v, f"{where}.{k}")
-            if hit:
-                return hit
-    if isinstance(obj, list):
-        for k, v in enumerate(obj):
-            hit = _non_finite_path(v, f"{where}[{k}]")
-            if hit:
-                return hit
-    return None
-
-
-def _reject_constant(name: str) -> Any:
-    raise ValueError(f"{name} is not valid in a run line")
-
-
-def check_run_line(line: str) -> tuple[dict[str, Any] | None, str | None]:
-    """Parse one ``runs.jsonl`` line: ``(row, None)`` if usable, else ``(None, why)``."""
-    try:
-        row = json.loads(line, parse_constant=_reject_constant)
-    except json.JSONDecodeError as exc:
-        body = line.rstrip()
-        if exc.pos >= len(body) or exc.msg.startswith("Unterminated string") or \
-                not body.endswith("}"):
-            return None, f"truncated JSON ({exc.msg} at column {exc.colno})"
-        return None, f"not valid JSON ({exc.msg} at column {exc.colno})"
-    except ValueError as exc:
-        return None, str(exc)
-    if not isinstance(row, dict):
-        return None, f"a JSON {type(row).__name__}, not an object"
-    hit = _non_finite_path(row, "line")
-    if hit:
-        return None, f"{hit} is not finite"
-    if not isinstance(row.get("planner"), str):
-        return None, "planner missing or not a string"
-    if not _is_int(row.get("index")) or row["index"] < 0:
-        return None, "index missing or not a non-negative integer"
-    if not _is_int(row.get("seed")):
-        return None, "seed missing or not an integer"
-    status = row.get("status")
-    if status == "error":
-        if not isinstance(row.get("error"), str):
-            return None, "status 'error' without an error message"
-        return row, None
-    if status != "ok":
-        return None, f"status {status!r}, expected 'ok' or 'error'"
-    metrics = row.get("metrics")
-    if not isinstance(metrics, dict):
-        return None, "status 'ok' without a metrics object"
-    for name, kind in _SUMMARY_FIELDS.items():
-        if name not in metrics:
-            return None, f"metrics.{name} missing"
-        v = metrics[name]
-        ok = (_is_int(v) if kind is _INT else _is_number(v) if kind is _NUMBER
-              else v is None or _is_number(v) if kind is _OPT_NUMBER
-              else isinstance(v, list) and all(isinstance(b, bool) for b in v))
-        if not ok:
-            return None, f"metrics.{name} = {v!r} is not {kind}"
-    return row, None
-
-
-def read_runs(path: Path) -> ResumeState:
-    """Read ``runs.jsonl``, separating good lines from damaged ones (with the reason).
-
-    A line is damaged when it is not JSON (truncated by a crash, or garbled),
-    holds NaN or infinity, lacks the run's key (planner, index, seed) or a
-    status, or is an ``ok`` line whose metrics lack what the summary reads. A
-    second line for a run already read is damaged too ("repeats line N"); the
-    first is kept.
-    """
-    done: dict[tuple[str, int], dict[str, Any]] = {}
-    first_line: dict[tuple[str, int], int] = {}
-    damaged: list[int] = []
-    reasons: dict[int, str] = {}
-    texts: dict[int, str] = {}
-    if not path.exists():
-        return ResumeState(done={}, damaged=())
-    raw = path.read_bytes()
-    unterminated = bool(raw) and not raw.endswith(b"\n")
-    text = raw.decode("utf-8", errors="replace")
-    for number, line in enumerate(text.splitlines(), start=1):
-        if not line.strip():
-            continue
-        row, why = check_run_line(line)
-        if row is not None:
-            key = (row["planner"], row["index"])
-            if key in done:
-                row, why = None, f"repeats run {key} of line {first_line[key]}"
-        if row is None:
-            damaged.append(number)
-            reasons[number] = str(why)
-            texts[number] = line
-            continue
-        done[key] = row
-        first_line[key] = number
-    if damaged and damaged[-1] == len(text.splitlines()):
-        unterminated = False  # the damaged last line is dropped anyway
-    return ResumeState(done=done, damaged=tuple(damaged), reasons=reasons,
-                       damaged_text=texts, unterminated=unterminated)
-
-
-def _append_line(path: Path, row: dict[str, Any]) -> None:
-    with interrupts.deferred(), path.open("a", encoding="utf-8") as fh:  # a whole line
-        fh.write(json.dumps(row, sort_keys=True, allow_nan=False) + "\n")
-        fh.flush()
-        os.fsync(fh.fileno())
-
-
 def _stop_pool(pool: ProcessPoolExecutor) -> None:
     """End ``pool`` now: cancel what has not started and kill the workers (their
     episodes write nothing; the finished runs are in ``runs.jsonl`` already)."""
@@ -266,12 +136,14 @@ def _stop_pool(pool: ProcessPoolExecutor) -> None:
     pool.shutdown(wait=True, cancel_futures=True)
 
 
-def _rewrite_without_damage(path: Path, state: ResumeState) -> None:
-    """Keep the good lines only (atomically), so the file reads clean afterwards."""
-    from jet_mj.atomic_io import write_text_atomic
-
-    lines = [json.dumps(row, sort_keys=True, allow_nan=False) for row in state.done.values()]
-    write_text_atomic(path, "".join(line + "\n" for line in lines))
+def check_planners(planners: Sequence[str]) -> None:
+    """At least one planner, none given twice; raises :class:`ScenarioError`."""
+    if not planners:
+        raise ScenarioError("--planner: give at least one planner")
+    for k, p in enumerate(planners):
+        if p in planners[:k]:
+            raise ScenarioError(f"--planner {p}: given twice (each planner runs every seed "
+                                "once)")
 
 
 def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:
@@ -310,7 +182,7 @@ def hybrid_split(ok: list[dict[str, Any]], hits: int, checks: int) -> dict[str, 
 
     Empty when a run predates the split (``horizon_checks_hybrid`` missing).
     """
-    if not ok or any(not _is_int(m.get("horizon_checks_hybrid")) for m in ok):
+    if not ok or any(not is_int(m.get("horizon_checks_hybrid")) for m in ok):
         return {}
     h_checks = sum(m["horizon_checks_hybrid"] for m in ok)
     h_hits = sum(round(m["horizon_detect_rate_hybrid"] * m["horizon_checks_hybrid"])
@@ -432,7 +304,7 @@ def run_montecarlo(scenario: str, *, runs: int, planners: Sequence[str], out_dir
                    root_seed: int = 0, workers: int = 1, backend: str = "process",
                    ray_address: str | None = None, overrides: Sequence[str] = (),
                    progress: Callable[[int, int], None] | None = None,
-                   command: str | None = None) -> dict[str, Any]:
+                   command: str | None = None, force_new: bool = False) -> dict[str, Any]:
     """Run (or resume) a sweep and write ``runs.jsonl``, ``summary.json`` and, from the
     summary, ``comparison.md`` and ``comparison.png`` (:mod:`jet_mj.experiments.comparison`).
 
@@ -452,6 +324,8 @@ def run_montecarlo(scenario: str, *, runs: int, planners: Sequence[str], out_dir
     progress : called with (finished, total) after every run.
     command : the command line that started the sweep, for the summary's
         ``provenance`` section (:mod:`jet_mj.experiments.provenance`).
+    force_new : move a sweep already in ``out_dir`` to ``out_dir/previous-<n>/`` and
+        start afresh, instead of resuming it (a resume must match its manifest).
 
     Returns
     -------
@@ -461,6 +335,9 @@ def run_montecarlo(scenario: str, *, runs: int, planners: Sequence[str], out_dir
     """
     if runs < 1:
         raise ScenarioError(f"--runs {runs}: must be at least 1")
+    if runs > MAX_RUNS:
+        raise ScenarioError(f"--runs {runs}: at most {MAX_RUNS} runs per planner")
+    check_planners(planners)
     if workers < 1:
         raise ScenarioError(f"--workers {workers}: must be at least 1")
     if backend not in ("process", "ray"):
@@ -478,20 +355,16 @@ def run_montecarlo(scenario: str, *, runs: int, planners: Sequence[str], out_dir
     for s in loaded:
         check_planner_spec(s.planner.name)
     out_dir.mkdir(parents=True, exist_ok=True)
+    if force_new:
+        move_aside(out_dir, SWEEP_FILES)
+    manifest = sweep_manifest(scenario, loaded[0], runs=runs, planners=planners,
+                              root_seed=root_seed)
+    old_manifest = check_manifest(out_dir, manifest)
     runs_path = out_dir / RUNS_FILE
     state = read_runs(runs_path)
-    if state.damaged:
-        for number in state.damaged:
-            print(f"jet-mj: {runs_path}:{number}: {state.reasons.get(number, 'damaged')}",
-                  file=sys.stderr)
-        print(f"jet-mj: {runs_path}: damaged lines {list(state.damaged)} are ignored and "
-              f"those runs done again (the lines are kept in {runs_path.name}.damaged)",
-              file=sys.stderr)
-        with (out_dir / f"{RUNS_FILE}.damaged").open("a", encoding="utf-8") as fh:
-            for number in state.damaged:
-                fh.write(state.damaged_text.get(number, "") + "\n")
-    if state.damaged or state.unterminated:
-        _rewrite_without_damage(runs_path, state)
+    write_json_atomic(out_dir / MANIFEST_FILE, merged_manifest(old_manifest, manifest,
+                                                               out_dir))
+    set_damage_aside(runs_path, state)
     seeds = child_seeds(root_seed, runs)
     specs = [RunSpec(scenario=scenario, planner=p, index=k, seed=seeds[k],
                      overrides=tuple(overrides)) for p in planners for k in range(runs)]
@@ -508,13 +381,13 @@ def run_montecarlo(scenario: str, *, runs: int, planners: Sequence[str], out_dir
         if backend == "ray":
             results: Iterable[dict[str, Any]] = _ray_map(todo, workers, ray_address)
             for row in results:
-                _append_line(runs_path, row)
+                append_line(runs_path, row)
                 finished += 1
                 if progress is not None:
                     progress(finished, total)
         elif workers == 1:
             for spec in todo:
-                _append_line(runs_path, run_one(spec))
+                append_line(runs_path, run_one(spec))
                 finished += 1
                 if progress is not None:
                     progress(finished, total)
@@ -526,7 +399,7 @@ def run_montecarlo(scenario: str, *, runs: int, planners: Sequence[str], out_dir
             try:
                 futures = [pool.submit(run_one, s) for s in todo]
                 for fut in as_completed(futures):
-                    _append_line(runs_path, fut.result())
+                    append_line(runs_path, fut.result())
                     finished += 1
                     if progress is not None:
                         progress(finished, total)
