@@ -363,15 +363,15 @@ def _report_run(out: Path, result: Any, video: Any) -> None:
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
-    from jet_mj.record.figures import plot_run
-    from jet_mj.record.trajectory import TrajectoryError
+    from jet_mj.record.figures import save_run_figures
+    from jet_mj.record.trajectory import TrajectoryError, load_trajectory
 
-    if args.out is not None:
-        _writable_out(args.out)
-    try:
-        paths = plot_run(args.dir, args.out)
+    try:  # the run first: a failing plot creates nothing
+        traj = load_trajectory(args.dir)
     except TrajectoryError as exc:
         raise BadInput(f"plot: {exc}") from None
+    out = _writable_out(args.out) if args.out is not None else Path(args.dir) / "figures"
+    paths = save_run_figures(traj, out)
     for p in paths:
         print(p)
     return EXIT_OK

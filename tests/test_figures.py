@@ -128,6 +128,21 @@ def test_cli_plot_redraws_and_rejects_bad_dirs(run_dir: Path, tmp_path: Path,
         assert main(["plot", str(bad)]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and str(bad) in err[0], err
+        # A failing plot creates nothing, not even the --out folder.
+        fig = tmp_path / f"fig-{bad.name}" / "nested"
+        assert main(["plot", str(bad), "--out", str(fig)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and str(bad) in err[0], err
+        assert not fig.parent.exists()
+    assert not (tmp_path / "missing").exists()
+    assert sorted(p.name for p in (tmp_path / "corrupt").iterdir()) == ["trajectory.npz"]
+    # A good run into an --out that cannot be a folder: one line, nothing drawn.
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    assert main(["plot", str(run_dir), "--out", str(blocker)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--out" in err[0], err
+    assert blocker.read_text() == "x"
 
 
 def test_load_trajectory_checks_version_and_fields(run_dir: Path, tmp_path: Path) -> None:

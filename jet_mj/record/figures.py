@@ -1,7 +1,8 @@
 """Figures (matplotlib Agg, PNG and SVG) of a run and of the paper's studies.
 
 * :func:`plot_run` redraws a run from its trajectory file
-  (:mod:`jet_mj.record.trajectory`), as ``jet-mj plot DIR`` does.
+  (:mod:`jet_mj.record.trajectory`), as ``jet-mj plot DIR`` does;
+  :func:`save_run_figures` draws a trajectory already loaded.
 * Figure functions on plain inputs (arrays, :class:`StepSnapshot` lists,
   dicts), for the paper's studies, which are built elsewhere:
 
@@ -238,7 +239,15 @@ def plot_run(run_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str] | 
     ``run_dir/figures``): ``trajectory.*`` and ``timeseries.*``. Raises
     :class:`~jet_mj.record.trajectory.TrajectoryError`."""
     traj = load_trajectory(run_dir)
-    out = Path(out_dir) if out_dir is not None else Path(run_dir) / "figures"
+    return save_run_figures(traj, out_dir if out_dir is not None else Path(run_dir) / "figures",
+                            formats)
+
+
+def save_run_figures(traj: Trajectory, out_dir: str | os.PathLike[str],
+                     formats: Sequence[str] = ("png", "svg")) -> list[Path]:
+    """Draw a loaded run's ``trajectory.*`` and ``timeseries.*`` into ``out_dir``
+    (created if needed); returns the paths."""
+    out = Path(out_dir)
     paths = save_figure(plot_run_trajectory(traj), out / "trajectory", formats)
     paths += save_figure(plot_run_timeseries(traj), out / "timeseries", formats)
     return paths
