@@ -76,6 +76,7 @@ from typing import Any
 
 import numpy as np
 
+from jet_mj import interrupts
 from jet_mj.bench_figure import BENCH_FIGURE, plot_bench
 from jet_mj.bench_goals import GOALS, lookup
 from jet_mj.environment import environment_difference, numerical_environment
@@ -758,6 +759,7 @@ def _bench_path_ocp(cfg: BenchConfig, rec: _Recording, progress: Callable[[str],
         try:
             drake = DrakePathOCP(params, limits, detector)
         except Exception as exc:  # noqa: BLE001 - reported, never raised
+            interrupts.reraise(exc)
             ok, reason = False, f"DrakePathOCP failed: {type(exc).__name__}: {exc}"
             out.update(drake_available=False, reason=reason)
     ours = PathOptimizer(params, limits, detector)
@@ -1324,6 +1326,7 @@ def _bench_episode(cfg: BenchConfig, progress: Callable[[str], None]) -> dict[st
                 try:
                     rerun_rows.append(run(scenario, make_rerun, tmp / f"rerun{rep}"))
                 except Exception as exc:  # noqa: BLE001
+                    interrupts.reraise(exc)
                     rerun_error = f"RerunRecorder failed: {type(exc).__name__}: {exc}"
         base = _median_row(plain_rows)
         out.update(base)
@@ -1420,6 +1423,7 @@ def _video_run(cfg: BenchConfig, scenario_for: Callable, run: Callable, base: di
     try:
         row = run(scenario, make, tmp / "video")
     except Exception as exc:  # noqa: BLE001
+        interrupts.reraise(exc)
         return {"realtime_factor": None, "reason": f"video failed: {type(exc).__name__}: {exc}"}
     row["size"] = f"{w}x{h}"
     row["gl_renderer"] = gl.get("GL_RENDERER") or gl.get("renderer") or str(gl)
@@ -1447,8 +1451,14 @@ def _worker_startup_s(scenario: str, planner: str) -> float:
     from multiprocessing import get_context
 
     tic = time.perf_counter()
-    with ProcessPoolExecutor(1, mp_context=get_context("spawn")) as pool:
+    # As a Monte Carlo worker: it ignores SIGINT and SIGTERM, and this process stops it.
+    pool = ProcessPoolExecutor(1, mp_context=get_context("spawn"), initializer=interrupts.ignore)
+    try:
         pool.submit(_start_worker, scenario, planner).result()
+    except BaseException:
+        interrupts.stop_pool(pool)
+        raise
+    pool.shutdown()
     return time.perf_counter() - tic
 
 

@@ -3,7 +3,7 @@
 Exit codes: 0 done, 2 bad input (one line on stderr naming the field or
 path; also an output folder another jet-mj process is writing into), 1 an
 internal error, 130 / 143 interrupted by SIGINT / SIGTERM (run, montecarlo,
-calibrate; one line on stderr).
+calibrate, study, bench; one line on stderr).
 """
 
 from __future__ import annotations
@@ -520,7 +520,7 @@ COMMANDS = {"scenarios": _cmd_scenarios, "run": _cmd_run, "montecarlo": _cmd_mon
 
 #: The commands that end on SIGINT and SIGTERM with exit 130 and 143
 #: (:mod:`jet_mj.interrupts`); the others keep Python's default handling.
-INTERRUPTIBLE = ("run", "montecarlo", "calibrate")
+INTERRUPTIBLE = ("run", "montecarlo", "calibrate", "study", "bench")
 
 
 def _interrupted(exc: BaseException) -> int:

@@ -152,6 +152,33 @@ def as_interrupt(exc: BaseException) -> Interrupted | None:
     return None
 
 
+def reraise(exc: BaseException) -> None:
+    """Raise the :class:`Interrupted` that ``exc`` stands for when a signal arrived
+    since :func:`install`; otherwise return. For an ``except Exception`` that records a
+    failure as a value: a library's error made of the signal is the signal.
+
+    Raises
+    ------
+    Interrupted
+        When SIGINT or SIGTERM was received since :func:`install`.
+    """
+    if _received is not None:
+        stop = as_interrupt(exc)
+        if stop is exc:
+            raise stop
+        raise stop from None
+
+
+def stop_pool(pool: Any) -> None:
+    """End a :class:`concurrent.futures.ProcessPoolExecutor` now: cancel what has not
+    started and kill the workers (whose work is lost; what they finished is the
+    caller's). The workers should run :func:`ignore` as their initializer, so a
+    Ctrl-C reaching the whole process group leaves them to this."""
+    for proc in list((getattr(pool, "_processes", None) or {}).values()):
+        proc.kill()
+    pool.shutdown(wait=True, cancel_futures=True)
+
+
 @contextmanager
 def deferred() -> Iterator[None]:
     """Run the block to its end even if a signal arrives; raise :class:`Interrupted` after.
@@ -212,4 +239,4 @@ def solving() -> Iterator[None]:
 
 
 __all__ = ["SIGNALS", "Interrupted", "as_interrupt", "check", "deferred", "ignore",
-           "install", "received", "solving"]
+           "install", "received", "reraise", "solving", "stop_pool"]

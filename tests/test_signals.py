@@ -13,6 +13,9 @@
 * A parallel sweep sent SIGINT keeps its finished runs and resumes to the
   summary of an uninterrupted sweep; a calibration sent SIGTERM exits 143
   and resumes.
+* A study sent SIGINT or SIGTERM (to its process group, workers and all)
+  exits 130 or 143 and a bench sent SIGTERM 143, with no ``study.json`` or
+  ``bench.json`` and no temporary file.
 * The staging folder replaces a whole run, a failed run changes nothing, and
   a killed run's staging folder goes with the next run.
 """
@@ -346,6 +349,59 @@ def test_sigterm_to_a_calibration_exits_143_and_it_resumes(tmp_path: Path) -> No
     assert code == 0, err
     report = json.loads((out / "calibration.json").read_text())
     assert report and not _leftovers(out)
+
+
+def _interrupt_after_start(args: list[str], out: Path, signum: int, delay_s: float,
+                           tmp: Path, *, group: bool = False) -> tuple[int, str]:
+    """Start ``args`` (temporary files under ``tmp``), wait until it has made ``out`` (its
+    handlers are installed by then), send ``signum`` ``delay_s`` later, to its whole
+    process group with ``group`` (as a terminal's Ctrl-C); (exit code, stderr)."""
+    tmp.mkdir()
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "TMPDIR": str(tmp)}, start_new_session=group)
+    _wait_for(out.exists, proc, str(out))
+    time.sleep(delay_s)
+    assert proc.poll() is None, f"ended before the signal: {proc.communicate()[1]}"
+    if group:
+        os.killpg(proc.pid, signum)
+    else:
+        proc.send_signal(signum)
+    code, _, err = _finish(proc, timeout=60)
+    return code, err
+
+
+@pytest.mark.parametrize(("study", "signum"), [("covariance", signal.SIGINT),
+                                               ("control-authority", signal.SIGTERM)])
+def test_a_signal_to_a_study_exits_130_or_143_and_writes_nothing(study: str, signum: int,
+                                                                 tmp_path: Path) -> None:
+    """The signal reaches the study's whole process group, as a terminal's Ctrl-C or a
+    process manager's SIGTERM does: control-authority runs its episodes in a process
+    pool, whose workers leave it to the study. One line, nothing written."""
+    out = tmp_path / "study"
+    args = [*CLI, "study", study, "--quiet", "--out", str(out)]
+    if study == "control-authority":
+        args.append("--quick")
+    # Both take many seconds: 3 s in, they are computing (control-authority's workers
+    # have started).
+    code, err = _interrupt_after_start(args, out, signum, 3.0, tmp_path / "tmp", group=True)
+    name = signal.Signals(signum).name
+    assert code == 128 + signum, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and name in lines[0], err
+    assert not (out / "study.json").exists() and not _leftovers(out)
+    assert not list(out.iterdir()) and not list((tmp_path / "tmp").iterdir())
+
+
+def test_sigterm_to_a_bench_exits_143_and_leaves_nothing(tmp_path: Path) -> None:
+    out = tmp_path / "bench"
+    code, err = _interrupt_after_start([*CLI, "bench", "--quick", "--quiet", "--out",
+                                        str(out)], out, signal.SIGTERM, 2.0, tmp_path / "tmp")
+    assert code == 143, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "SIGTERM" in lines[0], err
+    assert not (out / "bench.json").exists() and not _leftovers(out)
+    # The bench's own temporary folders (episodes, recordings, sweeps) are gone too.
+    assert not list(out.iterdir()) and not list((tmp_path / "tmp").iterdir())
 
 
 @pytest.mark.slow

@@ -128,14 +128,6 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
     return {**base, "status": "ok", "metrics": result.metrics}
 
 
-def _stop_pool(pool: ProcessPoolExecutor) -> None:
-    """End ``pool`` now: cancel what has not started and kill the workers (their
-    episodes write nothing; the finished runs are in ``runs.jsonl`` already)."""
-    for proc in list((getattr(pool, "_processes", None) or {}).values()):
-        proc.kill()
-    pool.shutdown(wait=True, cancel_futures=True)
-
-
 def check_planners(planners: Sequence[str]) -> None:
     """At least one planner, none given twice; raises :class:`ScenarioError`."""
     if not planners:
@@ -404,7 +396,9 @@ def run_montecarlo(scenario: str, *, runs: int, planners: Sequence[str], out_dir
                     if progress is not None:
                         progress(finished, total)
             except BaseException as exc:
-                _stop_pool(pool)
+                # The killed workers' episodes write nothing; the finished runs are in
+                # runs.jsonl already.
+                interrupts.stop_pool(pool)
                 interrupted = interrupts.as_interrupt(exc) if interrupts.received() else None
                 if interrupted is not None and interrupted is not exc:
                     raise interrupted from None  # a pool broken by the same signal

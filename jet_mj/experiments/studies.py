@@ -49,6 +49,7 @@ from typing import Any
 
 import numpy as np
 
+from jet_mj import interrupts
 from jet_mj.atomic_io import write_json_atomic
 from jet_mj.experiments.montecarlo import wilson_interval
 from jet_mj.motion_model import ConstantVelocityModel
@@ -615,13 +616,21 @@ def _pool_map(fn: Callable[[Any], Any], items: Sequence[Any], workers: int,
             if progress is not None:
                 progress(k + 1, len(items))
         return out
-    with ProcessPoolExecutor(min(workers, len(items)), mp_context=get_context("spawn")) as pool:
+    # The workers ignore SIGINT and SIGTERM: on either, this process stops them.
+    pool = ProcessPoolExecutor(min(workers, len(items)), mp_context=get_context("spawn"),
+                               initializer=interrupts.ignore)
+    try:
         index = {pool.submit(fn, item): k for k, item in enumerate(items)}
         # Counted as they finish, so one slow run does not hold the progress bar.
         for done, fut in enumerate(as_completed(index), 1):
             out[index[fut]] = fut.result()
             if progress is not None:
                 progress(done, len(items))
+    except BaseException as exc:
+        interrupts.stop_pool(pool)
+        interrupts.reraise(exc)  # a pool broken by the same signal is the signal
+        raise
+    pool.shutdown()
     return out
 
 
