@@ -50,6 +50,41 @@ def test_ray_backend_matches_the_process_backend(tmp_path: Path) -> None:
     assert a[("jet", 0)]["metrics"]["solver_solves"] > 0  # the planner really ran
 
 
+@pytest.mark.slow
+def test_a_sweep_that_ends_early_cancels_its_ray_tasks() -> None:
+    """On a Ray this process did not start (as a cluster), nothing shuts the tasks down:
+    closing the map (what an interrupt does) cancels them and frees their CPUs at once."""
+    ray = _import_ray()
+    import time
+
+    from jet_mj.experiments.montecarlo import RunSpec, _ray_map
+
+    def spec(index: int, duration_s: float) -> RunSpec:
+        return RunSpec(scenario="paper-multi", planner="jet", index=index, seed=index,
+                       overrides=(f"duration_s={duration_s}",))
+
+    # One short run, then runs of minutes: one of them runs, the other waits for a CPU.
+    specs = [spec(0, 1.0), spec(1, 120.0), spec(2, 120.0)]
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        lines = _ray_map(specs, workers=2)
+        first = next(lines)
+        assert first["index"] == 0 and first["status"] == "ok", first
+        lines.close()
+        assert ray.is_initialized()  # not ours to shut down
+
+        @ray.remote(num_cpus=2)
+        def both_cpus() -> int:
+            return 2
+
+        tic = time.monotonic()
+        # Both CPUs free: the long runs were cancelled, not left running for minutes.
+        assert ray.get(both_cpus.remote(), timeout=60) == 2
+        assert time.monotonic() - tic < 60
+    finally:
+        ray.shutdown()
+
+
 def test_without_ray_the_backend_is_one_line_and_exit_2(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
         capsys: pytest.CaptureFixture[str]) -> None:

@@ -11,8 +11,8 @@
 * Two runs on one folder: one completes (its recording verifies), the other
   exits 2 naming the folder; the folder holds one run's files.
 * A parallel sweep sent SIGINT keeps its finished runs and resumes to the
-  summary of an uninterrupted sweep; a calibration sent SIGTERM exits 143
-  and resumes.
+  summary of an uninterrupted sweep, on the process and the Ray backend; a
+  calibration sent SIGTERM exits 143 and resumes.
 * A study sent SIGINT or SIGTERM (to its process group, workers and all)
   exits 130 or 143 and a bench sent SIGTERM 143, with no ``study.json`` or
   ``bench.json`` and no temporary file.
@@ -273,6 +273,48 @@ def test_sigint_to_a_parallel_sweep_keeps_its_runs_and_resumes(tmp_path: Path) -
     assert not (out / "summary.json").exists() and not _leftovers(out)
 
     code, _, err = _finish(_start(*SWEEP, "--workers", "2", "--out", str(out)), timeout=900)
+    assert code == 0, err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["resume"]["reused_runs"] == len(on_disk.done)
+    assert summary_without_timings(summary) == summary_without_timings(expected)
+    assert not _leftovers(out)
+
+
+def _one_jet_mj_line(err: str, name: str) -> None:
+    """stderr holds no traceback and one line of jet-mj's, the last, naming the signal
+    (Ray announces the local instance it starts on a line of its own)."""
+    assert "Traceback" not in err, err
+    ours = [line for line in err.strip().splitlines() if line.startswith("jet-mj")]
+    assert len(ours) == 1 and name in ours[0] and err.strip().endswith(ours[0]), err
+
+
+@pytest.mark.slow
+def test_sigint_to_a_ray_sweep_keeps_its_runs_and_resumes(tmp_path: Path) -> None:
+    """As the process pool above, on the Ray backend: Ctrl-C (to the whole process
+    group, Ray's processes too) cancels the tasks and shuts the local Ray down."""
+    if not os.environ.get("CI"):  # scripts/bootstrap installs the extra in CI
+        pytest.importorskip("ray", reason="the ray extra is not installed")
+    reference = tmp_path / "reference"
+    code, _, err = _finish(_start(*SWEEP, "--workers", "1", "--out", str(reference)),
+                           timeout=900)
+    assert code == 0, err
+    expected = json.loads((reference / "summary.json").read_text())
+
+    out = tmp_path / "sweep"
+    ray_sweep = [*SWEEP, "--backend", "ray", "--workers", "2", "--out", str(out)]
+    proc = subprocess.Popen(ray_sweep, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    runs = out / "runs.jsonl"
+    _wait_for(lambda: runs.exists() and runs.read_text().count("\n") >= 1, proc, "a run")
+    os.killpg(proc.pid, signal.SIGINT)
+    code, _, err = _finish(proc, timeout=120)
+    assert code == 130, err
+    _one_jet_mj_line(err, "SIGINT")
+    on_disk = read_runs(runs)
+    assert on_disk.damaged == () and not on_disk.unterminated and 1 <= len(on_disk.done) < 3
+    assert not (out / "summary.json").exists() and not _leftovers(out)
+
+    code, _, err = _finish(_start(*ray_sweep), timeout=900)
     assert code == 0, err
     summary = json.loads((out / "summary.json").read_text())
     assert summary["resume"]["reused_runs"] == len(on_disk.done)

@@ -27,9 +27,10 @@ Backends: ``process`` (a local process pool) and ``ray`` (optional extra,
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from multiprocessing import get_context
@@ -260,20 +261,22 @@ def require_ray() -> None:
 
 
 def _ray_map(specs: list[RunSpec], workers: int,
-             address: str | None = None) -> Iterable[dict[str, Any]]:
+             address: str | None = None) -> Iterator[dict[str, Any]]:
     """Run the specs as Ray tasks, yielding each line as it finishes.
 
     Uses a Ray instance already initialised in this process as it is; else
     connects to ``address`` (``auto``, ``host:port``, ``ray://host:port``), or
     ``RAY_ADDRESS``, or starts a local instance with ``workers`` CPUs (shut
     down again at the end). Results are keyed by (planner, index), so their
-    order of arrival does not matter.
+    order of arrival does not matter. When the generator ends early (an
+    interrupt, an error, or :meth:`close`), the tasks not yet collected are
+    cancelled, so none runs on in a cluster, and a Ray started here is shut down.
     """
     try:
         import ray
     except ImportError:
         raise ScenarioError(RAY_MISSING) from None
-    started = False
+    started, pending = False, []
     if not ray.is_initialized():
         address = address or os.environ.get("RAY_ADDRESS") or None
         if address:
@@ -288,8 +291,12 @@ def _ray_map(specs: list[RunSpec], workers: int,
             ready, pending = ray.wait(pending, num_returns=1)
             yield ray.get(ready[0])
     finally:
-        if started:
-            ray.shutdown()
+        with interrupts.deferred():  # a second signal does not stop the clean-up
+            for ref in pending:  # force: kill a running episode (it writes nothing)
+                with contextlib.suppress(Exception):
+                    ray.cancel(ref, force=True)
+            if started:
+                ray.shutdown()
 
 
 def run_montecarlo(scenario: str, *, runs: int, planners: Sequence[str], out_dir: Path,
@@ -371,12 +378,13 @@ def run_montecarlo(scenario: str, *, runs: int, planners: Sequence[str], out_dir
         progress(finished, total)
     if todo:
         if backend == "ray":
-            results: Iterable[dict[str, Any]] = _ray_map(todo, workers, ray_address)
-            for row in results:
-                append_line(runs_path, row)
-                finished += 1
-                if progress is not None:
-                    progress(finished, total)
+            # closing: an interrupt between two lines cancels the remaining tasks at once.
+            with contextlib.closing(_ray_map(todo, workers, ray_address)) as results:
+                for row in results:
+                    append_line(runs_path, row)
+                    finished += 1
+                    if progress is not None:
+                        progress(finished, total)
         elif workers == 1:
             for spec in todo:
                 append_line(runs_path, run_one(spec))
