@@ -292,11 +292,12 @@ def _ray_map(specs: list[RunSpec], workers: int,
             yield ray.get(ready[0])
     finally:
         with interrupts.deferred():  # a second signal does not stop the clean-up
-            for ref in pending:  # force: kill a running episode (it writes nothing)
-                with contextlib.suppress(Exception):
-                    ray.cancel(ref, force=True)
-            if started:
+            if started:  # ends every task with the instance
                 ray.shutdown()
+            else:  # force: kill a running episode (it writes nothing)
+                for ref in pending:
+                    with contextlib.suppress(Exception):
+                        ray.cancel(ref, force=True)
 
 
 def run_montecarlo(scenario: str, *, runs: int, planners: Sequence[str], out_dir: Path,
