@@ -3,7 +3,7 @@
 Exit codes: 0 done, 2 bad input (one line on stderr naming the field or
 path; also an output folder another jet-mj process is writing into), 1 an
 internal error, 130 / 143 interrupted by SIGINT / SIGTERM (run, montecarlo,
-calibrate; one line on stderr).
+calibrate, study, bench; one line on stderr).
 """
 
 from __future__ import annotations
@@ -363,15 +363,15 @@ def _report_run(out: Path, result: Any, video: Any) -> None:
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
-    from jet_mj.record.figures import plot_run
-    from jet_mj.record.trajectory import TrajectoryError
+    from jet_mj.record.figures import save_run_figures
+    from jet_mj.record.trajectory import TrajectoryError, load_trajectory
 
-    if args.out is not None:
-        _writable_out(args.out)
-    try:
-        paths = plot_run(args.dir, args.out)
+    try:  # the run first: a failing plot creates nothing
+        traj = load_trajectory(args.dir)
     except TrajectoryError as exc:
         raise BadInput(f"plot: {exc}") from None
+    out = _writable_out(args.out) if args.out is not None else Path(args.dir) / "figures"
+    paths = save_run_figures(traj, out)
     for p in paths:
         print(p)
     return EXIT_OK
@@ -520,7 +520,7 @@ COMMANDS = {"scenarios": _cmd_scenarios, "run": _cmd_run, "montecarlo": _cmd_mon
 
 #: The commands that end on SIGINT and SIGTERM with exit 130 and 143
 #: (:mod:`jet_mj.interrupts`); the others keep Python's default handling.
-INTERRUPTIBLE = ("run", "montecarlo", "calibrate")
+INTERRUPTIBLE = ("run", "montecarlo", "calibrate", "study", "bench")
 
 
 def _interrupted(exc: BaseException) -> int:

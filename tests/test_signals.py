@@ -11,8 +11,11 @@
 * Two runs on one folder: one completes (its recording verifies), the other
   exits 2 naming the folder; the folder holds one run's files.
 * A parallel sweep sent SIGINT keeps its finished runs and resumes to the
-  summary of an uninterrupted sweep; a calibration sent SIGTERM exits 143
-  and resumes.
+  summary of an uninterrupted sweep, on the process and the Ray backend; a
+  calibration sent SIGTERM exits 143 and resumes.
+* A study sent SIGINT or SIGTERM (to its process group, workers and all)
+  exits 130 or 143 and a bench sent SIGTERM 143, with no ``study.json`` or
+  ``bench.json`` and no temporary file.
 * The staging folder replaces a whole run, a failed run changes nothing, and
   a killed run's staging folder goes with the next run.
 """
@@ -277,6 +280,48 @@ def test_sigint_to_a_parallel_sweep_keeps_its_runs_and_resumes(tmp_path: Path) -
     assert not _leftovers(out)
 
 
+def _one_jet_mj_line(err: str, name: str) -> None:
+    """stderr holds no traceback and one line of jet-mj's, the last, naming the signal
+    (Ray announces the local instance it starts on a line of its own)."""
+    assert "Traceback" not in err, err
+    ours = [line for line in err.strip().splitlines() if line.startswith("jet-mj")]
+    assert len(ours) == 1 and name in ours[0] and err.strip().endswith(ours[0]), err
+
+
+@pytest.mark.slow
+def test_sigint_to_a_ray_sweep_keeps_its_runs_and_resumes(tmp_path: Path) -> None:
+    """As the process pool above, on the Ray backend: Ctrl-C (to the whole process
+    group, Ray's processes too) cancels the tasks and shuts the local Ray down."""
+    if not os.environ.get("CI"):  # scripts/bootstrap installs the extra in CI
+        pytest.importorskip("ray", reason="the ray extra is not installed")
+    reference = tmp_path / "reference"
+    code, _, err = _finish(_start(*SWEEP, "--workers", "1", "--out", str(reference)),
+                           timeout=900)
+    assert code == 0, err
+    expected = json.loads((reference / "summary.json").read_text())
+
+    out = tmp_path / "sweep"
+    ray_sweep = [*SWEEP, "--backend", "ray", "--workers", "2", "--out", str(out)]
+    proc = subprocess.Popen(ray_sweep, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    runs = out / "runs.jsonl"
+    _wait_for(lambda: runs.exists() and runs.read_text().count("\n") >= 1, proc, "a run")
+    os.killpg(proc.pid, signal.SIGINT)
+    code, _, err = _finish(proc, timeout=120)
+    assert code == 130, err
+    _one_jet_mj_line(err, "SIGINT")
+    on_disk = read_runs(runs)
+    assert on_disk.damaged == () and not on_disk.unterminated and 1 <= len(on_disk.done) < 3
+    assert not (out / "summary.json").exists() and not _leftovers(out)
+
+    code, _, err = _finish(_start(*ray_sweep), timeout=900)
+    assert code == 0, err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["resume"]["reused_runs"] == len(on_disk.done)
+    assert summary_without_timings(summary) == summary_without_timings(expected)
+    assert not _leftovers(out)
+
+
 def _write_run(folder: Path, tag: str, names: tuple[str, ...]) -> None:
     for name in names:
         (folder / name).write_text(tag)
@@ -346,6 +391,59 @@ def test_sigterm_to_a_calibration_exits_143_and_it_resumes(tmp_path: Path) -> No
     assert code == 0, err
     report = json.loads((out / "calibration.json").read_text())
     assert report and not _leftovers(out)
+
+
+def _interrupt_after_start(args: list[str], out: Path, signum: int, delay_s: float,
+                           tmp: Path, *, group: bool = False) -> tuple[int, str]:
+    """Start ``args`` (temporary files under ``tmp``), wait until it has made ``out`` (its
+    handlers are installed by then), send ``signum`` ``delay_s`` later, to its whole
+    process group with ``group`` (as a terminal's Ctrl-C); (exit code, stderr)."""
+    tmp.mkdir()
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "TMPDIR": str(tmp)}, start_new_session=group)
+    _wait_for(out.exists, proc, str(out))
+    time.sleep(delay_s)
+    assert proc.poll() is None, f"ended before the signal: {proc.communicate()[1]}"
+    if group:
+        os.killpg(proc.pid, signum)
+    else:
+        proc.send_signal(signum)
+    code, _, err = _finish(proc, timeout=60)
+    return code, err
+
+
+@pytest.mark.parametrize(("study", "signum"), [("covariance", signal.SIGINT),
+                                               ("control-authority", signal.SIGTERM)])
+def test_a_signal_to_a_study_exits_130_or_143_and_writes_nothing(study: str, signum: int,
+                                                                 tmp_path: Path) -> None:
+    """The signal reaches the study's whole process group, as a terminal's Ctrl-C or a
+    process manager's SIGTERM does: control-authority runs its episodes in a process
+    pool, whose workers leave it to the study. One line, nothing written."""
+    out = tmp_path / "study"
+    args = [*CLI, "study", study, "--quiet", "--out", str(out)]
+    if study == "control-authority":
+        args.append("--quick")
+    # Both take many seconds: 3 s in, they are computing (control-authority's workers
+    # have started).
+    code, err = _interrupt_after_start(args, out, signum, 3.0, tmp_path / "tmp", group=True)
+    name = signal.Signals(signum).name
+    assert code == 128 + signum, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and name in lines[0], err
+    assert not (out / "study.json").exists() and not _leftovers(out)
+    assert not list(out.iterdir()) and not list((tmp_path / "tmp").iterdir())
+
+
+def test_sigterm_to_a_bench_exits_143_and_leaves_nothing(tmp_path: Path) -> None:
+    out = tmp_path / "bench"
+    code, err = _interrupt_after_start([*CLI, "bench", "--quick", "--quiet", "--out",
+                                        str(out)], out, signal.SIGTERM, 2.0, tmp_path / "tmp")
+    assert code == 143, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "SIGTERM" in lines[0], err
+    assert not (out / "bench.json").exists() and not _leftovers(out)
+    # The bench's own temporary folders (episodes, recordings, sweeps) are gone too.
+    assert not list(out.iterdir()) and not list((tmp_path / "tmp").iterdir())
 
 
 @pytest.mark.slow
