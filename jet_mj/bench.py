@@ -659,7 +659,8 @@ class DrakePathOCP:
         """SNOPT from ``x0`` on the loaded instance; the result as a dict."""
         x0 = np.clip(x0, self._lbx, self._ubx)
         self.callback_s, self.evaluations = 0.0, 0
-        result = self._solver.Solve(self._prog, x0, self._options)
+        with interrupts.solving():  # SNOPT's Python callbacks would swallow a signal
+            result = self._solver.Solve(self._prog, x0, self._options)
         x = np.asarray(result.GetSolution(self._w), dtype=float)
         info = int(result.get_solver_details().info)
         knots, vo = self._split(x)

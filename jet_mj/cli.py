@@ -546,7 +546,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         from jet_mj.experiments.provenance import command_line
 
         args.command_line = command_line(argv)
-        return COMMANDS[args.command](args)
+        code = COMMANDS[args.command](args)
+        if interrupts.received() is not None:
+            # A library caught the interrupt and the command went on: its results
+            # are not the uninterrupted ones, so it does not end as done.
+            return _interrupted(interrupts.Interrupted(interrupts.received()))
+        return code
     except (BadInput, ScenarioError, FolderLocked) as exc:
         if interrupts.received() is not None:
             return _interrupted(exc)
