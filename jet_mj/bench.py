@@ -1551,6 +1551,7 @@ def run_bench(out_dir: Path, *, quick: bool = False,
     bench["goals"] = _goals(bench)
     bench["provenance"] = origin
     bench = _finite_or_none(bench)
+    interrupts.pending()  # figures a signal disturbed are not written
     write_json_atomic(out_dir / BENCH_FILE, bench)
     save_figure(plot_bench(bench), out_dir / BENCH_FIGURE)
     return bench

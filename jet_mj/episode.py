@@ -33,6 +33,7 @@ import numpy as np
 
 from controllers import DiffDriveLimits, KanayamaTracker, unicycle_to_wheels
 from controllers.collision_guard import CollisionGuard, GuardParams
+from jet_mj import interrupts
 from jet_mj.belief.localization import measure_position_fix
 from jet_mj.belief.team_belief import BeliefStep, Measurement, TeamBelief, localization_params
 from jet_mj.belief.track_info import TrackInfo
@@ -397,6 +398,7 @@ class Episode:
         """
         if self._started().done:
             raise RuntimeError("Episode: the episode is done; reset() starts another")
+        interrupts.pending()  # a signal a solver's library caught still ends the run
         t_s = round(self._k * self.dt_s, 9)  # 4.8, not 4.800000000000001, in the metrics
         self._faults.begin(t_s)
         self._move_targets()

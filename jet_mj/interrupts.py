@@ -135,6 +135,26 @@ def check() -> None:
         _raise()
 
 
+def pending() -> None:
+    """Raise :class:`Interrupted` if a signal arrived, even one already raised that a
+    library caught and turned into its own error or a fallback.
+
+    For the points where work would go on or become an output: the next episode
+    step, a run line appended, a run's files moved into place, a result file
+    written. Inside a :func:`deferred` block it does nothing (the block raises at
+    its end).
+
+    Raises
+    ------
+    Interrupted
+        When SIGINT or SIGTERM was received since :func:`install`.
+    """
+    global _raised
+    if _received is not None and _defer_depth == 0:
+        _raised = True
+        raise Interrupted(_received)
+
+
 def as_interrupt(exc: BaseException) -> Interrupted | None:
     """``exc`` as the :class:`Interrupted` it stands for, or ``None``.
 
@@ -239,4 +259,4 @@ def solving() -> Iterator[None]:
 
 
 __all__ = ["SIGNALS", "Interrupted", "as_interrupt", "check", "deferred", "ignore",
-           "install", "received", "reraise", "solving", "stop_pool"]
+           "install", "pending", "received", "reraise", "solving", "stop_pool"]

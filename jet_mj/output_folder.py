@@ -128,6 +128,7 @@ def staged(folder: str | os.PathLike[str], owned: Sequence[str] = RUN_OUTPUTS
     staging = Path(tempfile.mkdtemp(prefix=f"{STAGING_PREFIX}{os.getpid()}-", dir=target))
     try:
         yield staging
+        interrupts.pending()  # never put a run in place that a signal disturbed
         with interrupts.deferred():
             _replace(target, staging, owned)
     finally:

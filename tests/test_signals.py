@@ -475,3 +475,27 @@ def test_an_interrupt_in_a_planner_solve_is_raised_where_the_solve_returns() -> 
             break
     else:
         pytest.fail(f"no interrupt landed in a solve: {[p[-2:] for p in places]}")
+
+
+def test_a_signal_a_library_swallowed_still_ends_the_work(tmp_path: Path) -> None:
+    """A library that catches the interrupt (as CasADi does inside its calls) does not
+    make it vanish: the next episode step, run line or staged run raises it again."""
+    restore = interrupts.install()
+    try:
+        try:
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.5)  # the handler raises here
+        except KeyboardInterrupt:
+            pass  # what a library's catch-all does
+        assert interrupts.received() == signal.SIGTERM
+        with pytest.raises(interrupts.Interrupted) as caught:
+            interrupts.pending()
+        assert caught.value.exit_code == 143
+        out = tmp_path / "run"
+        out.mkdir()
+        with pytest.raises(interrupts.Interrupted), staged(out) as stage:
+            (stage / "metrics.json").write_text("{}")
+        assert not (out / "metrics.json").exists()
+    finally:
+        restore()
+    interrupts.pending()  # nothing received after restore: no error

@@ -290,6 +290,7 @@ def read_runs(path: Path) -> ResumeState:
 
 
 def append_line(path: Path, row: dict[str, Any]) -> None:
+    interrupts.pending()  # a run a signal disturbed is not a finished run
     with interrupts.deferred(), path.open("a", encoding="utf-8") as fh:  # a whole line
         fh.write(json.dumps(row, sort_keys=True, allow_nan=False) + "\n")
         fh.flush()

@@ -1675,6 +1675,7 @@ def run_study(name: str, out_dir: Path, *, quick: bool = False,
             return _figures_multi(out, body, data, params.multi.snapshot_times_s)
     doc = _to_json({"study": name, "schema_version": STUDY_SCHEMA_VERSION, "quick": quick,
                     **body, "figures": [], "provenance": origin})
+    interrupts.pending()  # results a signal disturbed are not written
     write_json_atomic(out / "study.json", doc)
     doc["figures"] = sorted(draw())
     write_json_atomic(out / "study.json", doc)
