@@ -3,7 +3,7 @@ tables are what ``jet-mj report`` prints from the committed result files.
 
 - Narration: the project's prose and code (``README.md``, ``docs/``, ``jet_mj/``,
   ``controllers/``, ``tests/``, ``models/``) do not count development periods
-  ("session", "the fourteenth ...") or cite commits; history lives in git and
+  (the word for one, "the fourteenth ...") or cite commits; history lives in git and
   ``CHANGELOG.md``. Legitimate uses are listed in :data:`ALLOWED`, and the
   provenance lines inside report blocks (which name the commit a result came
   from, by design) are left out.
@@ -49,11 +49,6 @@ ALLOWED: dict[str, tuple[str, ...]] = {
     # pytest's own term: a fixture that lives for the whole test run.
     "tests/conftest.py": ('scope="session"',),
     "jet_mj/planning/path.py": ("fourth time derivative",),
-    # The reference-digest comment block, rewritten with the locked environment's
-    # reference digests (issue 24); these two lines go with it.
-    "jet_mj/bench.py": ("# 82ffb31, before the compiled path functions",
-                        "# after them (estimation.track_walls, fourteenth session)",
-                        "# BENCHMARKS.md.", "before any optimisation (BENCHMARKS.md)"),
 }
 """Per file, substrings of the lines whose matches are legitimate (``*``: the whole file)."""
 

@@ -84,6 +84,24 @@ class EnvConfig:
         return load_scenario(self.scenario, [*self.overrides, *extra])
 
 
+def checked_render_mode(render_mode: str | None, modes: Sequence[str]) -> str | None:
+    """``render_mode`` when it is one of ``modes`` or None; raises ``ValueError`` otherwise."""
+    if render_mode is not None and render_mode not in modes:
+        raise ValueError(f"render_mode = {render_mode!r}: choose from {list(modes)} or None")
+    return render_mode
+
+
+def env_config(scenario: str | Scenario, *, overrides: Sequence[str] = (),
+               duration_s: float | None = None, observation: ObservationParams | None = None,
+               reward: RewardWeights | None = None, action: ActionParams | None = None,
+               render_size: tuple[int, int] = (640, 360)) -> EnvConfig:
+    """The :class:`EnvConfig` of an env's constructor arguments (None: the defaults)."""
+    return EnvConfig(scenario=scenario, overrides=tuple(overrides), duration_s=duration_s,
+                     observation=observation or ObservationParams(),
+                     reward=reward or RewardWeights(), action=action or ActionParams(),
+                     render_size=render_size)
+
+
 class EpisodeDriver:
     """An :class:`~jet_mj.episode.Episode` driven by target-point actions.
 

@@ -10,7 +10,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from jet_mj.envs.action import ActionParams, hold_actions
-from jet_mj.envs.driver import EnvConfig, EpisodeDriver
+from jet_mj.envs.driver import EpisodeDriver, checked_render_mode, env_config
 from jet_mj.envs.observation import ObservationParams, Observer, agent_space, team_space
 from jet_mj.envs.reward import RewardWeights
 from jet_mj.envs.team import SEED_BOUND
@@ -41,16 +41,12 @@ class TeamParallelEnv(ParallelEnv):
                  reward: RewardWeights | None = None,
                  action: ActionParams | None = None, render_mode: str | None = None,
                  render_size: tuple[int, int] = (640, 360)) -> None:
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode = {render_mode!r}: choose from "
-                             f"{self.metadata['render_modes']} or None")
-        self.render_mode = render_mode
-        observation = observation or ObservationParams()
-        reward = reward or RewardWeights()
-        action = action or ActionParams()
-        self._driver = EpisodeDriver(EnvConfig(
-            scenario=scenario, overrides=tuple(overrides), duration_s=duration_s,
-            observation=observation, reward=reward, action=action, render_size=render_size))
+        self.render_mode = checked_render_mode(render_mode, self.metadata["render_modes"])
+        config = env_config(scenario, overrides=overrides, duration_s=duration_s,
+                            observation=observation, reward=reward, action=action,
+                            render_size=render_size)
+        observation, reward = config.observation, config.reward
+        self._driver = EpisodeDriver(config)
         n = self._driver.n_robots
         self.metadata = {**self.metadata, "render_fps": self._driver.fps}
         self.possible_agents = [f"robot_{i}" for i in range(n)]

@@ -10,7 +10,7 @@ import numpy as np
 from gymnasium import spaces
 
 from jet_mj.envs.action import ActionParams
-from jet_mj.envs.driver import EnvConfig, EpisodeDriver
+from jet_mj.envs.driver import EpisodeDriver, checked_render_mode, env_config
 from jet_mj.envs.observation import ObservationParams, team_space
 from jet_mj.envs.reward import RewardWeights
 from jet_mj.scenario import Scenario
@@ -51,16 +51,12 @@ class TeamEnv(gymnasium.Env):
                  reward: RewardWeights | None = None,
                  action: ActionParams | None = None, render_mode: str | None = None,
                  render_size: tuple[int, int] = (640, 360)) -> None:
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode = {render_mode!r}: choose from "
-                             f"{self.metadata['render_modes']} or None")
-        self.render_mode = render_mode
-        observation = observation or ObservationParams()
-        reward = reward or RewardWeights()
-        action = action or ActionParams()
-        self._driver = EpisodeDriver(EnvConfig(
-            scenario=scenario, overrides=tuple(overrides), duration_s=duration_s,
-            observation=observation, reward=reward, action=action, render_size=render_size))
+        self.render_mode = checked_render_mode(render_mode, self.metadata["render_modes"])
+        config = env_config(scenario, overrides=overrides, duration_s=duration_s,
+                            observation=observation, reward=reward, action=action,
+                            render_size=render_size)
+        observation, reward = config.observation, config.reward
+        self._driver = EpisodeDriver(config)
         n = self._driver.n_robots
         self.metadata = {**self.metadata, "render_fps": self._driver.fps}
         self.action_space = spaces.Box(-1.0, 1.0, shape=(n, 2), dtype=np.float32)
