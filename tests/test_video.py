@@ -165,6 +165,49 @@ def test_render_thread_draws_the_same_frames_as_the_episode_thread(
         np.testing.assert_array_equal(a, b, err_msg=f"frame {k}")
 
 
+def test_frames_do_not_depend_on_what_the_scene_buffers_held(
+        tmp_path: Path, gl: dict[str, str], monkeypatch: pytest.MonkeyPatch) -> None:
+    """The overlays drawn into a scene do not depend on what its buffer held.
+
+    ``mjv_initGeom`` keeps a geom slot's ``objtype``, ``objid``, ``category``
+    and ``segid`` from before (uninitialised memory in a new scene). Where
+    ``objtype`` happens to read ``mjOBJ_GEOM``, ``mjr_render`` takes the geom's
+    bounding radius as 0 when it orders the see-through geoms, and the
+    overlapping fields of view blend in another order. Scene buffers whose
+    every slot says ``mjOBJ_GEOM`` must give the frames of fresh ones.
+    """
+    import mujoco
+
+    from jet_mj.record.video import VideoParams, VideoRecorder
+
+    def frames() -> list[np.ndarray]:
+        seen: list[np.ndarray] = []
+        video = VideoRecorder(tmp_path / f"v{len(list(tmp_path.iterdir()))}.mp4", s,
+                              VideoParams(width=320, height=240, progress=False,
+                                          render_thread=False),
+                              on_frame=lambda t, f: seen.append(f.copy()))
+        run_episode(s, recorders=[video])
+        video.close()
+        return seen
+
+    s = short(0.2)
+    fresh = frames()
+    make_scene = mujoco.MjvScene
+
+    def held_scene(model: mujoco.MjModel, maxgeom: int) -> mujoco.MjvScene:
+        scene = make_scene(model, maxgeom=maxgeom)
+        for k in range(maxgeom):
+            scene.geoms[k].objtype = mujoco.mjtObj.mjOBJ_GEOM.value
+            scene.geoms[k].category = mujoco.mjtCatBit.mjCAT_STATIC.value
+        return scene
+
+    monkeypatch.setattr(mujoco, "MjvScene", held_scene)
+    held = frames()
+    assert len(fresh) == len(held) == 6
+    for k, (a, b) in enumerate(zip(fresh, held, strict=True)):
+        np.testing.assert_array_equal(a, b, err_msg=f"frame {k}")
+
+
 def test_a_failure_in_the_render_thread_stops_the_episode(
         tmp_path: Path, gl: dict[str, str]) -> None:
     from jet_mj.record.video import VideoError, VideoParams, VideoRecorder

@@ -713,6 +713,12 @@ class VideoRecorder:
                 return None
             g = scene.geoms[scene.ngeom]
             scene.ngeom += 1
+            # mjv_initGeom leaves these as the buffer held them (uninitialised memory
+            # at first); an objtype of mjOBJ_GEOM would change how mjr_render orders
+            # the see-through geoms (by camera distance less the bounding radius).
+            g.category = mujoco.mjtCatBit.mjCAT_DECOR.value
+            g.objtype = mujoco.mjtObj.mjOBJ_UNKNOWN.value
+            g.objid = g.segid = -1
             return g
 
         def line(a: np.ndarray, b: np.ndarray, rgba: np.ndarray, width: float = line_px) -> None:
