@@ -45,18 +45,11 @@ from dm_control import mjcf  # noqa: E402
 from jet_mj.paths import models_dir  # noqa: E402
 from jet_mj.scenario import ArenaConfig, Obstacle, Scenario, ScenarioError  # noqa: E402
 
-# Chassis shell colours, one per robot (cycled), so robots are told apart on video;
-# no yellows or oranges, which are the OIs' colours.
-_ROBOT_COLOURS = (
-    (0.20, 0.35, 0.60),
-    (0.15, 0.55, 0.30),
-    (0.55, 0.25, 0.60),
-    (0.10, 0.55, 0.60),
-    (0.70, 0.30, 0.55),
-    (0.45, 0.45, 0.50),
-    (0.15, 0.20, 0.45),
-    (0.35, 0.50, 0.15),
-)
+# Chassis shell colour of every robot: one neutral grey, so that on video no
+# robot's colour reads as a role (the video and Rerun fill a robot's field of
+# view and plan with its role's colour, jet_mj.record.ROLE_COLOURS, and label
+# it rK); no reds or yellows either, the colours of OIs and tracks.
+_CHASSIS_COLOUR = (0.55, 0.55, 0.58)
 
 # Geometry tolerance when checking the scenario against the robot model, m.
 _GEOMETRY_TOL_M = 1e-9
@@ -164,7 +157,7 @@ def compose(scenario: Scenario) -> mjcf.RootElement:
         robot.model = f"robot{i}"
         for act in robot.find_all("actuator"):
             act.ctrlrange = (-w_max, w_max)
-        robot.find("material", "shell").rgba = (*_ROBOT_COLOURS[i % len(_ROBOT_COLOURS)], 1.0)
+        robot.find("material", "shell").rgba = (*_CHASSIS_COLOUR, 1.0)
         frame = arena.attach(robot)
         frame.add("freejoint")
 

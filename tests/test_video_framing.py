@@ -97,9 +97,11 @@ def test_the_four_walls_are_where_the_framing_puts_them(rendered: dict) -> None:
 
 def test_robots_and_ois_are_drawn_at_their_projected_positions(rendered: dict) -> None:
     frame, px = rendered["frame"], rendered["px"]
-    # Robot deck (0.15 0.15 0.17) and OI cap (1.0 0.95 0.1), as the lights render them.
+    # Robot deck (0.15 0.15 0.17) and the OI's red top (cap 1.0 0.35 0.25 inside the body's
+    # rim 0.80 0.12 0.08), as the lights render them: red, not white, grey or yellow.
     deck = np.all(np.abs(frame - np.array([0x5d, 0x5d, 0x64])) <= 6, axis=-1)
-    cap = (frame[..., 0] > 200) & (frame[..., 1] > 200) & (frame[..., 2] < 80)
+    r, g, b = frame[..., 0], frame[..., 1], frame[..., 2]
+    cap = (r > 200) & (r - b > 60) & (g < 215)
     for kind, mask, xy in (("robot", deck, rendered["poses"][:, :2]),
                            ("OI", cap, rendered["ois"])):
         for k, (u, v) in enumerate(px(xy)):

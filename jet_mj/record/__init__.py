@@ -25,64 +25,119 @@ from jet_mj.gaussians import GaussianMixture
 from jet_mj.gl_backend import choose_gl_backend
 
 __all__ = [
+    "ASSIGNMENT_COLOUR",
+    "DETECTION_COLOUR",
+    "HEAT_LUT",
     "HeatmapGrid",
     "ROBOT_PALETTE",
     "ROLE_COLOURS",
-    "HEAT_LUT",
+    "ROLE_DESCRIPTIONS",
+    "ROLE_KINDS",
+    "TRACK_COLOUR",
+    "TRUE_OI_COLOUR",
     "belief_heatmap",
     "colourise",
     "choose_gl_backend",
     "covariance_norm",
     "ellipse_polylines",
+    "hex_colour",
+    "parse_heat_scale",
     "parse_camera",
     "parse_video_size",
     "planned_paths",
     "primary_components",
+    "robot_colour",
     "role_colour",
     "role_kind",
+    "role_text",
 ]
 
-# Role colours (RGB, 0-255), shared by Rerun, the video and the figures.
+# Role colours (RGB, 0-255), shared by Rerun, the video and the figures: the
+# Okabe-Ito palette, told apart with the common colour-vision deficiencies, and
+# none of them the red of true OIs or the yellow of tracks. A
+# role is shown by fill (field of view, planned path, NBV goal, marker); a
+# robot's identity by its label ``rK`` (the chassis are all one neutral grey,
+# jet_mj.world), so no robot colour reads as a role.
 ROLE_COLOURS: dict[str, tuple[int, int, int]] = {
-    "exploring": (40, 120, 230),
-    "tracking": (40, 180, 90),
-    "fallback": (230, 60, 50),
-    "other": (150, 150, 150),
+    "exploring": (86, 180, 233),   # sky blue
+    "tracking": (0, 158, 115),     # bluish green
+    "pursuit": (204, 121, 167),    # reddish purple
+    "fallback": (0, 114, 178),     # blue
+    "failed": (120, 120, 120),
+    "other": (190, 190, 190),
 }
+ROLE_KINDS: tuple[str, ...] = tuple(ROLE_COLOURS)
+"""The role kinds of :func:`role_kind`, in legend order."""
+ROLE_DESCRIPTIONS: dict[str, str] = {
+    "exploring": "exploring",
+    "tracking": "tracking (chance-constrained)",
+    "pursuit": "pursuit (hybrid)",
+    "fallback": "fallback",
+    "failed": "failed (stopped)",
+    "other": "no role",
+}
+"""Legend text of each role kind."""
 TRUE_OI_COLOUR = (240, 60, 40)
+"""True OIs: red in every view (MuJoCo draws the OIs red too, ``models/target``)."""
 TRACK_COLOUR = (255, 215, 0)
 DETECTION_COLOUR = (255, 255, 255)
+ASSIGNMENT_COLOUR = (255, 255, 255)
 WALL_COLOUR = (110, 110, 110)
 OBSTACLE_COLOUR = (140, 107, 77)
 
 
 def role_kind(role: str) -> str:
-    """``exploring``, ``tracking``, ``fallback`` or ``other`` for a planner's role label.
+    """The kind (one of :data:`ROLE_KINDS`) of a planner's role label.
 
-    Labels look like ``exploring``, ``tracking 3`` (track id 3) or ``fallback``;
-    anything else (``placeholder``) is ``other``.
+    Labels look like ``exploring``, ``tracking 3`` (track id 3), ``pursuit 3``
+    (JET's hybrid pursuit of track 3), ``fallback`` or ``failed``; anything
+    else (``placeholder``) is ``other``.
     """
     head = role.strip().split(" ", 1)[0].lower() if role else ""
-    return head if head in ("exploring", "tracking", "fallback") else "other"
+    return head if head in ROLE_KINDS and head != "other" else "other"
 
 
-# The robots' chassis colours of jet_mj.world (cycled), as RGB 0-255.
+def role_text(role: str) -> str:
+    """A role label as a legend shows it: ``tracking 3`` -> ``tracking track 3``.
+
+    The number in ``tracking k`` and ``pursuit k`` is a track id (not an OI's
+    index); other labels are returned as they are.
+    """
+    kind = role_kind(role)
+    parts = role.strip().split()
+    if kind in ("tracking", "pursuit") and len(parts) == 2 and parts[1].lstrip("-").isdigit():
+        return f"{kind} track {parts[1]}"
+    return role.strip() or "no role"
+
+
+# Robot identity colours of the figures (matplotlib's tab10 without its red,
+# which marks the OIs), cycled; also the colour of a robot without a known role.
 ROBOT_PALETTE: tuple[tuple[int, int, int], ...] = (
-    (51, 89, 153), (38, 140, 77), (140, 64, 153), (26, 140, 153),
-    (179, 77, 140), (115, 115, 128), (38, 51, 115), (89, 128, 38),
+    (31, 119, 180), (255, 127, 14), (44, 160, 44), (148, 103, 189),
+    (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207),
 )
+
+
+def robot_colour(robot: int) -> tuple[int, int, int]:
+    """Identity colour of robot ``robot`` in the figures (:data:`ROBOT_PALETTE`, cycled)."""
+    return ROBOT_PALETTE[robot % len(ROBOT_PALETTE)]
 
 
 def role_colour(role: str, robot: int | None = None) -> tuple[int, int, int]:
     """RGB colour of a role label (see :func:`role_kind`).
 
     A robot without a known role (``other``, e.g. the placeholder planner's)
-    gets its chassis colour from :data:`ROBOT_PALETTE` when ``robot`` is given.
+    gets its identity colour from :data:`ROBOT_PALETTE` when ``robot`` is given.
     """
     kind = role_kind(role)
     if kind == "other" and robot is not None:
-        return ROBOT_PALETTE[robot % len(ROBOT_PALETTE)]
+        return robot_colour(robot)
     return ROLE_COLOURS[kind]
+
+
+def hex_colour(rgb: Sequence[int]) -> str:
+    """``(255, 215, 0)`` -> ``"#ffd700"`` (for matplotlib)."""
+    return "#" + "".join(f"{int(c):02x}" for c in rgb[:3])
 
 
 def covariance_norm(cov: np.ndarray) -> np.ndarray:
@@ -335,3 +390,41 @@ def parse_camera(text: str, n_robots: int) -> str:
     if t.startswith("robot") and t[5:].isdigit() and int(t[5:]) < n_robots:
         return f"robot{int(t[5:])}"
     raise ValueError(f"{text!r}: expected 'overhead' or 'robotK' with K in 0..{n_robots - 1}")
+
+
+HEAT_SCALES = ("episode", "frame")
+"""The named heat-map scales of :func:`parse_heat_scale` (a number is the third kind)."""
+
+
+def parse_heat_scale(value: str | float) -> str | float:
+    """Validate a heat-map colour scale: ``episode``, ``frame`` or a density in m^-2.
+
+    ``episode`` fixes the top of the scale once per episode, ``frame`` takes
+    each heat map's own peak, a positive finite number fixes it at that
+    density (:class:`jet_mj.record.video.VideoParams`, ``heat_scale``).
+
+    Returns
+    -------
+    ``"episode"``, ``"frame"`` or the density as a float, m^-2.
+
+    Raises
+    ------
+    ValueError
+        With a message naming the bad value.
+    """
+    if isinstance(value, str):
+        text = value.strip().lower()
+        if text in HEAT_SCALES:
+            return text
+        try:
+            number = float(text)
+        except ValueError:
+            raise ValueError(f"{value!r}: expected 'episode', 'frame' or a density in m^-2 "
+                             "(a positive number)") from None
+    elif isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{value!r}: expected 'episode', 'frame' or a density in m^-2")
+    else:
+        number = float(value)
+    if not (number > 0 and np.isfinite(number)):
+        raise ValueError(f"{value!r}: a density scale must be a positive finite number (m^-2)")
+    return number

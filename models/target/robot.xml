@@ -43,8 +43,9 @@
   </default>
 
   <asset>
-    <material name="oi_body" rgba="1.0 0.45 0.0 1" emission="0.3"/>
-    <material name="oi_cap" rgba="1.0 0.95 0.1 1" emission="0.4"/>
+    <!-- red, as the recordings and figures mark true OIs (their tracks are yellow) -->
+    <material name="oi_body" rgba="0.80 0.12 0.08 1" emission="0.3"/>
+    <material name="oi_cap" rgba="1.0 0.35 0.25 1" emission="0.4"/>
   </asset>
 
   <worldbody>
