@@ -65,6 +65,15 @@ def _video_size(text: str) -> tuple[int, int]:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+def _heat_scale(text: str) -> str | float:
+    from jet_mj.record import parse_heat_scale  # numpy only: MuJoCo is not loaded yet
+
+    try:
+        return parse_heat_scale(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def _positive_float(text: str) -> float:
     try:
         value = float(text)
@@ -109,6 +118,11 @@ def build_parser() -> argparse.ArgumentParser:
                      help="video view: the top-down arena or robot K's camera")
     run.add_argument("--video-pip", type=_non_negative_int, metavar="K",
                      help="add robot K's camera as a picture-in-picture")
+    run.add_argument("--video-heat-scale", type=_heat_scale, default="episode",
+                     metavar="episode|frame|D",
+                     help="top of the video's heat-map colour scale: fixed for the episode "
+                          "(default, 4x the peak at t = 0), each map's own peak, or a "
+                          "density D in m^-2")
     run.add_argument("--no-rerun", action="store_true", help="do not write recording.rrd")
     run.add_argument("--rerun-spawn", action="store_true",
                      help="also stream to a spawned Rerun viewer (when a display is available)")
@@ -295,7 +309,8 @@ def _run_into(args: argparse.Namespace, scenario: Any, camera: Any, out: Path
         video = VideoRecorder(out / "video.mp4", scenario, VideoParams(
             width=args.video_size[0], height=args.video_size[1], camera=camera,
             pip_robot=args.video_pip, heatmap_every=args.heatmap_every,
-            progress=not args.quiet), info_path=out / "video.json", announce=False)
+            heat_scale=args.video_heat_scale, progress=not args.quiet),
+            info_path=out / "video.json", announce=False)
         recorders.append(video)
     if not args.no_rerun:
         from jet_mj.record.rerun_log import RerunParams, RerunRecorder, viewer_available

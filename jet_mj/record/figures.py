@@ -38,10 +38,16 @@ import numpy as np
 
 from jet_mj.atomic_io import write_bytes_atomic
 from jet_mj.record import (
+    OBSTACLE_COLOUR,
+    ROLE_COLOURS,
+    ROLE_DESCRIPTIONS,
+    ROLE_KINDS,
     HeatmapGrid,
     belief_heatmap,
     covariance_norm,
+    hex_colour,
     planned_paths,
+    robot_colour,
     role_kind,
 )
 from jet_mj.record.snapshot import StepSnapshot
@@ -55,8 +61,7 @@ if TYPE_CHECKING:  # pragma: no cover - typing only
 # Paper colours: realised robot path blue, OI path red, planned paths green,
 # predicted OI positions yellow.
 PAPER_BLUE, PAPER_RED, PAPER_GREEN, PAPER_YELLOW = "#1f5fd1", "#d62728", "#2ca02c", "#ffd700"
-ROLE_MPL = {"exploring": "#2878e6", "tracking": "#28b45a", "fallback": "#e63c32",
-            "other": "#969696"}
+ROLE_MPL = {kind: hex_colour(rgb) for kind, rgb in ROLE_COLOURS.items()}
 
 
 # ---------------------------------------------------------------------------
@@ -91,10 +96,11 @@ def draw_arena(ax: Axes, bounds: Sequence[float], obstacles: np.ndarray | Sequen
 
     xmin, xmax, ymin, ymax = bounds
     ax.add_patch(Rectangle((xmin, ymin), xmax - xmin, ymax - ymin, fill=False, lw=1.5,
-                           ec="0.3", zorder=3))
+                           ec="0.3", zorder=3, gid="_arena"))
     for cx, cy, hx, hy in np.asarray(obstacles, dtype=float).reshape(-1, 4):
-        ax.add_patch(Rectangle((cx - hx, cy - hy), 2 * hx, 2 * hy, fc="#8c6b4d", ec="0.2",
-                               zorder=3))
+        ax.add_patch(Rectangle((cx - hx, cy - hy), 2 * hx, 2 * hy,
+                               fc=hex_colour(OBSTACLE_COLOUR), ec="0.2", zorder=3,
+                               gid="obstacle"))
     pad = 0.02 * max(xmax - xmin, ymax - ymin)
     ax.set_xlim(xmin - pad, xmax + pad)
     ax.set_ylim(ymin - pad, ymax + pad)
@@ -113,12 +119,6 @@ def draw_heatmap(ax: Axes, heat: np.ndarray, extent: Sequence[float], *,
     return im
 
 
-def _robot_colours(n: int) -> list[str]:
-    """Matplotlib's cycle without red (C3), which the paper keeps for OIs."""
-    cycle = ["C0", "C1", "C2", "C4", "C5", "C6", "C7", "C8", "C9"]
-    return [cycle[i % len(cycle)] for i in range(n)]
-
-
 def _triangle(ax: Axes, xy: np.ndarray, heading: float, size: float, **kw: Any) -> None:
     from matplotlib.patches import Polygon
 
@@ -132,104 +132,234 @@ def _triangle(ax: Axes, xy: np.ndarray, heading: float, size: float, **kw: Any) 
 # A run: top-down trajectory plot and time series
 # ---------------------------------------------------------------------------
 
+START_LABEL = "start: robot, OI"
+END_LABEL = "end: robot (heading), OI"
+
+
+def _legend_below(fig: Figure, handles: Sequence[Any], labels: Sequence[str],
+                  ncol: int = 3) -> Any:
+    """A figure legend under the axes (outside the data), with tuple handles side by side."""
+    from matplotlib.legend_handler import HandlerTuple
+
+    return fig.legend(handles, labels, loc="outside lower center", ncol=ncol, fontsize=7,
+                      frameon=False, handler_map={tuple: HandlerTuple(ndivide=None, pad=0.6)})
+
 
 def plot_run_trajectory(traj: Trajectory, *, plan_every_s: float = 0.5) -> Figure:
-    """Top-down view of a whole run.
+    """Top-down view of a whole run, with a legend of every glyph under the axes.
 
-    The last saved belief heat map in the background; each robot's realised
-    path (its colour, start square, end triangle), planned paths every
-    ``plan_every_s`` (thin, green), true OI paths (red, start circle),
-    confirmed tracks' means (yellow dots) and detections (black crosses).
+    The last saved belief heat map in the background (grey, darker = likelier,
+    with its colour bar); each robot's realised path in its identity colour
+    (:func:`jet_mj.record.robot_colour`) from a hollow square (start) to a
+    filled triangle along its final heading (end); its planned paths every
+    ``plan_every_s`` (thin, dashed, the robot's colour) and its NBV goals
+    (hollow diamonds, the robot's colour; planners that have them); true OI
+    paths (red, from a hollow circle to a filled one); confirmed tracks'
+    means (yellow dots) and detections (black crosses); obstacles (brown).
+    Every artist's ``gid`` is its legend label (``_arena`` for the walls,
+    ``_heatmap`` for the image the colour bar explains).
     """
-    fig = new_figure(7.0, 6.2)
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    fig = new_figure(7.2, 7.0)
     ax = fig.add_subplot()
+    entries: dict[str, Any] = {}
     if len(traj.heat):
-        draw_heatmap(ax, traj.heat[-1], traj.heat_extent, alpha=0.85, colorbar=True)
+        im = draw_heatmap(ax, traj.heat[-1], traj.heat_extent, cmap="Greys", alpha=0.85)
+        im.set_gid("_heatmap")
+        fig.colorbar(im, ax=ax, shrink=0.8, label=f"untracked-OI density at t = "
+                                                  f"{traj.heat_t_s[-1]:.1f} s (m$^{{-2}}$)")
     draw_arena(ax, traj.arena_bounds, traj.obstacles)
+    if len(np.asarray(traj.obstacles).reshape(-1, 4)):
+        entries["obstacle"] = Patch(fc=hex_colour(OBSTACLE_COLOUR), ec="0.2")
+    colours = [hex_colour(robot_colour(i)) for i in range(traj.n_robots)]
     every = max(1, int(round(plan_every_s / traj.dt_s)))
+    plan_label = f"planned paths every {plan_every_s:g} s (dashed, robot's colour)"
     for k in range(0, traj.n_steps, every):
-        for path in traj.plan_xy[k]:
-            ax.plot(path[:, 0], path[:, 1], color=PAPER_GREEN, lw=0.6, alpha=0.7, zorder=4)
-    colours = _robot_colours(traj.n_robots)
+        for i, path in enumerate(traj.plan_xy[k]):
+            ax.plot(path[:, 0], path[:, 1], color=colours[i], lw=0.6, ls=(0, (3, 2)),
+                    alpha=0.7, zorder=4, gid=plan_label)
+    if traj.n_steps:
+        entries[plan_label] = tuple(Line2D([], [], color=c, lw=0.8, ls=(0, (3, 2)))
+                                    for c in colours[:3])
+    nbv_label = "NBV goals (robot's colour)"
+    for i in range(traj.n_robots):
+        goals = traj.nbv_goals[:, i] if traj.n_steps else np.zeros((0, 2))
+        goals = goals[np.all(np.isfinite(goals), axis=1)]
+        if len(goals):
+            new = np.r_[True, np.any(np.diff(goals, axis=0) != 0, axis=1)]
+            ax.scatter(goals[new, 0], goals[new, 1], marker="D", s=22, fc="none",
+                       ec=colours[i], lw=1.0, zorder=6, gid=nbv_label)
+            entries[nbv_label] = Line2D([], [], ls="", marker="D", ms=5, mfc="none",
+                                        mec="0.3")
+    robot_entries: dict[str, Any] = {}
     for i in range(traj.n_robots):
         p = traj.robot_pose_true[:, i]
         if not len(p):
             continue
-        ax.plot(p[:, 0], p[:, 1], color=colours[i], lw=1.6, zorder=5, label=f"robot {i}")
-        ax.plot(*p[0, :2], "s", color=colours[i], ms=6, zorder=6)
-        _triangle(ax, p[-1, :2], p[-1, 2], 0.25, fc=colours[i], ec="k", lw=0.5, zorder=6)
+        label = f"robot {i}"
+        ax.plot(p[:, 0], p[:, 1], color=colours[i], lw=1.6, zorder=5, gid=label)
+        robot_entries[label] = Line2D([], [], color=colours[i], lw=1.6)
+        ax.plot(*p[0, :2], "s", mfc="none", mec=colours[i], mew=1.5, ms=7, zorder=6,
+                gid=START_LABEL)
+        _triangle(ax, p[-1, :2], p[-1, 2], 0.25, fc=colours[i], ec="k", lw=0.5, zorder=6,
+                  gid=END_LABEL)
+    oi_label = "true OI paths"
     for j in range(traj.n_targets):
         q = traj.target_state[:, j]
-        ax.plot(q[:, 0], q[:, 1], color=PAPER_RED, lw=1.4, zorder=5,
-                label="true OIs" if j == 0 else None)
-        ax.plot(*q[0, :2], "o", color=PAPER_RED, ms=5, zorder=6)
+        if not len(q):
+            continue
+        ax.plot(q[:, 0], q[:, 1], color=PAPER_RED, lw=1.4, zorder=5, gid=oi_label)
+        ax.plot(*q[0, :2], "o", mfc="none", mec=PAPER_RED, mew=1.5, ms=6, zorder=6,
+                gid=START_LABEL)
+        ax.plot(*q[-1, :2], "o", color=PAPER_RED, mec="k", mew=0.5, ms=6, zorder=6,
+                gid=END_LABEL)
+        entries[oi_label] = Line2D([], [], color=PAPER_RED, lw=1.4)
+    if traj.n_steps:
+        robot_marks = (Line2D([], [], ls="", marker="s", mfc="none", mec="0.3", mew=1.5, ms=6),
+                       Line2D([], [], ls="", marker="^", mfc="0.5", mec="k", mew=0.5, ms=7))
+        oi_marks = (Line2D([], [], ls="", marker="o", mfc="none", mec=PAPER_RED, mew=1.5, ms=6),
+                    Line2D([], [], ls="", marker="o", color=PAPER_RED, mec="k", mew=0.5, ms=6))
+        entries[START_LABEL] = (robot_marks[0], oi_marks[0]) if traj.n_targets else \
+            robot_marks[0]
+        entries[END_LABEL] = (robot_marks[1], oi_marks[1]) if traj.n_targets else \
+            robot_marks[1]
+    track_label = "confirmed tracks' means"
     if len(traj.track_mean):
-        ax.scatter(traj.track_mean[:, 0], traj.track_mean[:, 1], s=3, color=PAPER_YELLOW,
-                   zorder=5, label="track means")
+        ax.scatter(traj.track_mean[:, 0], traj.track_mean[:, 1], s=6, color=PAPER_YELLOW,
+                   ec="0.2", lw=0.2, zorder=5, gid=track_label)
+        entries[track_label] = Line2D([], [], ls="", marker="o", color=PAPER_YELLOW, mec="0.2",
+                                      mew=0.4, ms=4)
+    det_label = "detections"
     if len(traj.det_xy):
         ax.scatter(traj.det_xy[:, 0], traj.det_xy[:, 1], s=8, marker="x", color="k", lw=0.6,
-                   zorder=6, label="detections")
-    ax.plot([], [], color=PAPER_GREEN, lw=0.8, label=f"planned (every {plan_every_s:g} s)")
-    ax.legend(loc="upper right", fontsize=7, framealpha=0.8)
+                   zorder=6, gid=det_label)
+        entries[det_label] = Line2D([], [], ls="", marker="x", color="k", mew=0.8, ms=5)
+    order = {**robot_entries, **entries}
+    _legend_below(fig, list(order.values()), list(order), ncol=3)
     t_end = traj.t_s[-1] if traj.n_steps else 0.0
     ax.set_title(f"{traj.scenario_name}, seed {traj.seed}: 0-{t_end:.1f} s")
     return fig
 
 
+_UNIT_GROUPS = (("_ms", "Planner: computation time", "time (ms)"),
+                ("_s", "Planner: times", "time (s)"),
+                ("_m", "Planner: distances", "distance (m)"))
+"""Planner statistics by the unit their key ends in; the rest share one panel."""
+
+
+def _panel(ax: Axes, title: str, ylabel: str) -> None:
+    ax.set_title(title, loc="left", fontsize=8)
+    ax.set_ylabel(ylabel, fontsize=8)
+
+
+def _legend_right(ax: Axes, **kw: Any) -> None:
+    """The axes' legend right of its data (outside the plot area)."""
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=6, frameon=False,
+                  borderaxespad=0.0, **kw)
+
+
+def _role_spans(roles: np.ndarray, t: np.ndarray, dt_s: float
+                ) -> dict[str, list[tuple[float, float]]]:
+    """Role kind -> (start s, duration s) of each run of steps with that kind."""
+    kinds = [role_kind(str(r)) for r in roles]
+    out: dict[str, list[tuple[float, float]]] = {}
+    start = 0
+    for k in range(1, len(kinds) + 1):
+        if k == len(kinds) or kinds[k] != kinds[start]:
+            end = t[k] if k < len(kinds) else t[-1] + dt_s
+            out.setdefault(kinds[start], []).append((float(t[start]), float(end - t[start])))
+            start = k
+    return out
+
+
 def plot_run_timeseries(traj: Trajectory) -> Figure:
-    """Time series of a run: covariance norms, controller error, belief, detections, planner."""
+    """Time series of a run, one quantity (one unit) per panel, each panel titled.
+
+    Panels: localisation and track uncertainty (covariance norm, m^2), the
+    controller's reference error (distance of each robot from its planned
+    reference, m), each robot's role over time, the untracked belief
+    (expected number of untracked OIs; mixture components), detections and
+    confirmed tracks per step, then the planner's statistics grouped by unit
+    (``*_ms``, ``*_s``, ``*_m`` and the rest). Robots keep their identity
+    colours (:func:`jet_mj.record.robot_colour`) throughout; roles use the
+    role colours; legends sit right of the panels.
+    """
+    from matplotlib.patches import Patch
+
     keys = [str(k) for k in traj.stats_keys]
-    timing = [j for j, k in enumerate(keys) if k.endswith("_ms")]
-    other = [j for j, k in enumerate(keys) if not k.endswith("_ms")]
-    n_axes = 4 + bool(timing) + bool(other)
-    fig = new_figure(8.0, 1.7 * n_axes + 0.6)
+    groups: list[tuple[str, str, list[int]]] = []
+    taken: set[int] = set()
+    for suffix, title, ylabel in _UNIT_GROUPS:
+        cols = [j for j, k in enumerate(keys) if k.endswith(suffix) and j not in taken]
+        taken.update(cols)
+        if cols:
+            groups.append((title, ylabel, cols))
+    rest = [j for j in range(len(keys)) if j not in taken]
+    if rest:
+        groups.append(("Planner: other statistics", "value (no unit)", rest[:8]))
+    n_axes = 6 + len(groups)
+    fig = new_figure(9.0, 1.55 * n_axes + 0.6)
     axes = fig.subplots(n_axes, 1, sharex=True)
     t = traj.t_s
-    colours = _robot_colours(traj.n_robots)
+    colours = [hex_colour(robot_colour(i)) for i in range(traj.n_robots)]
     ax = axes[0]
     for i in range(traj.n_robots):
         ax.plot(t, covariance_norm(traj.robot_cov[:, i]), lw=0.8, color=colours[i],
                 label=f"robot {i}")
-    for tid in np.unique(traj.track_id):
+    for n, tid in enumerate(np.unique(traj.track_id)):
         rows = traj.track_id == tid
-        ax.plot(t[traj.track_step[rows]], covariance_norm(traj.track_cov[rows]), lw=1.2,
-                ls="--", label=f"track {tid}")
+        ax.plot(t[traj.track_step[rows]], covariance_norm(traj.track_cov[rows]), lw=1.0,
+                ls="--", color="0.25", label="tracks (one dashed line each)" if n == 0 else None)
     ax.set_yscale("log")
-    ax.set_ylabel("cov. norm (m$^2$)")
-    ax.legend(fontsize=6, ncol=4, loc="upper right")
+    _panel(ax, "Localisation and track uncertainty: largest eigenvalue of the position "
+               "covariance", "cov. norm (m$^2$)")
+    _legend_right(ax)
     ax = axes[1]
     for i in range(traj.n_robots):
-        ax.plot(t, traj.tracking_error_m[:, i], lw=0.8, color=colours[i])
-    ax.set_ylabel("tracking err. (m)")
+        ax.plot(t, traj.tracking_error_m[:, i], lw=0.8, color=colours[i], label=f"robot {i}")
+    _panel(ax, "Controller: distance of each robot from its planned reference",
+           "reference error (m)")
+    _legend_right(ax)
     ax = axes[2]
-    ax.plot(t, traj.components_primary, label="GM components")
-    ax.set_ylabel("components")
-    ax2 = ax.twinx()
-    ax2.plot(t, traj.expected_untracked, color="C3", label="E[untracked OIs]")
-    ax2.set_ylabel("E[untracked]", color="C3")
+    present: list[str] = []
+    for i in range(traj.n_robots):
+        for kind, spans in _role_spans(traj.roles[:, i], t, traj.dt_s).items():
+            ax.broken_barh(spans, (i - 0.4, 0.8), facecolors=hex_colour(ROLE_COLOURS[kind]))
+            present.append(kind)
+    ax.set_yticks(range(traj.n_robots), [f"robot {i}" for i in range(traj.n_robots)],
+                  fontsize=6)
+    ax.set_ylim(traj.n_robots - 0.5, -0.5)
+    _panel(ax, "Roles (the planner's label per robot)", "")
+    ax.legend([Patch(fc=hex_colour(ROLE_COLOURS[k])) for k in ROLE_KINDS if k in present],
+              [ROLE_DESCRIPTIONS[k] for k in ROLE_KINDS if k in present],
+              loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=6, frameon=False,
+              borderaxespad=0.0)
     ax = axes[3]
+    ax.plot(t, traj.expected_untracked, color="k", lw=1.0, label="E[untracked OIs]")
+    _panel(ax, "Belief: expected number of untracked OIs", "OIs")
+    ax = axes[4]
+    ax.plot(t, traj.components_primary, color="k", lw=1.0, label="primary components")
+    ax.plot(t, traj.components_total, color="0.5", lw=1.0, ls="--",
+            label="with mirror images")
+    _panel(ax, "Belief: untracked-OI mixture size", "components")
+    _legend_right(ax)
+    ax = axes[5]
     counts = np.bincount(traj.det_step, minlength=traj.n_steps)[:traj.n_steps]
-    ax.step(t, counts, where="post", lw=0.8, label="detections / step")
+    ax.step(t, counts, where="post", lw=0.8, color="k", label="detections per step")
     tracked = np.bincount(traj.track_step, minlength=traj.n_steps)[:traj.n_steps]
-    ax.plot(t, tracked, color="C2", label="confirmed tracks")
-    ax.set_ylabel("count")
-    ax.legend(fontsize=6, loc="upper left")
-    a = 4
-    if timing:
-        ax = axes[a]
-        a += 1
-        for j in timing:  # markers: stages like NBV run only every T
+    ax.plot(t, tracked, color=PAPER_YELLOW, lw=1.4, label="confirmed tracks")
+    _panel(ax, "Detections and confirmed tracks", "count")
+    _legend_right(ax)
+    for ax, (title, ylabel, cols) in zip(axes[6:], groups, strict=True):
+        for j in cols:  # markers: stages like NBV run only every T
             ax.plot(t, traj.stats[:, j], lw=0.8, marker=".", ms=3, label=keys[j])
-        ax.set_ylabel("planner (ms)")
-        ax.legend(fontsize=6, ncol=3, loc="upper right")
-    if other:
-        ax = axes[a]
-        for j in other[:8]:
-            ax.plot(t, traj.stats[:, j], lw=0.8, marker=".", ms=3, label=keys[j])
-        ax.set_ylabel("planner stats")
-        ax.legend(fontsize=6, ncol=3, loc="upper right")
+        _panel(ax, title, ylabel)
+        _legend_right(ax)
     axes[-1].set_xlabel("simulated time (s)")
-    axes[0].set_title(f"{traj.scenario_name}, seed {traj.seed}")
+    fig.suptitle(f"{traj.scenario_name}, seed {traj.seed}", fontsize=10)
     return fig
 
 

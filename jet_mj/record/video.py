@@ -478,18 +478,27 @@ class VideoRecorder:
                         y0 + self._px + 2, self._px)
 
     def _overlay_scene(self, frame: np.ndarray, poses: np.ndarray, t_s: float) -> None:
+        """Stamp the clock and, overhead, each robot's label ``rK`` beside it."""
         px, text = self._px, self._text
-        if self.params.camera == "overhead":
-            for i, uv in enumerate(self._to_px(poses[:, :2])):
-                text.draw(frame, f"r{i}", int(uv[0] + 0.3 * self._px_per_m),
-                          int(uv[1] - 0.3 * self._px_per_m), px, (255, 255, 255))
-        else:
-            text.draw(frame, f"{self.params.camera} camera", 10, 10 + px, px)
         label = f"t = {t_s:5.1f} s"
         size = int(1.2 * px)
-        w_lab = text.bitmap(label, size)[0].shape[1]
+        w_lab = text.width(label, size)
         top = 8 if self.params.camera == "overhead" else 16 + px
-        darken(frame, 6, top, 14 + w_lab, top + int(1.6 * size))  # what is behind the label
+        clock = (6, top, 14 + w_lab, top + int(1.6 * size))
+        if self.params.camera == "overhead":
+            off = 0.3 * self._px_per_m
+            for i, (u, v) in enumerate(self._to_px(poses[:, :2])):
+                name = f"r{i}"
+                w = text.width(name, px)
+                x, base = int(u + off), int(v - off)  # up and right of the robot
+                if x + w > self._scene_w - 2:
+                    x = int(u - off) - w
+                if base - px < 2 or (x < clock[2] and base - px < clock[3]):
+                    base = int(v + off) + px  # below it: off the top or under the clock
+                text.draw(frame, name, x, base, px, (255, 255, 255))
+        else:
+            text.draw(frame, f"{self.params.camera} camera", 10, 10 + px, px)
+        darken(frame, *clock)  # what is behind the clock
         text.draw(frame, label, 10, top + int(1.2 * size), size)
 
     # -- the panel --------------------------------------------------------

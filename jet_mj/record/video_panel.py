@@ -149,7 +149,7 @@ def panel_legend(roles: Sequence[str], *, has_nbv: bool = True) -> PanelLegend:
              LegendMark("track", "track: mean, 3σ ellipse", TRACK_COLOUR),
              LegendMark("detection", "detection (this step)", DETECTION_COLOUR),
              LegendMark("line", "assignment robot → track", ASSIGNMENT_COLOUR),
-             LegendMark("path", "planned path to t + T", NEUTRAL_SAMPLE),
+             LegendMark("path", "planned path (rest of horizon)", NEUTRAL_SAMPLE),
              LegendMark("fov", "field of view", NEUTRAL_SAMPLE)]
     if has_nbv:
         marks.append(LegendMark("nbv", "NBV goal", NEUTRAL_SAMPLE))
@@ -294,7 +294,7 @@ class SidePanel:
             x += text.draw(panel, name, x, y, small, (255, 255, 255)) + small // 2
             text.draw(panel, shown, x, y, small, TEXT)
         y = y + row if y_marks is None else y_marks
-        text.draw(panel, "marks (scene and map)", x_marks, y, small, DIM_TEXT)
+        text.draw(panel, "marks", x_marks, y, small, DIM_TEXT)
         for mark in legend.marks:
             if y + row > h - pad // 2:
                 break

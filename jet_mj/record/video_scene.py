@@ -1,12 +1,13 @@
 """The video's overlays in the 3-D scene, drawn as MuJoCo user geoms.
 
 Per robot, in its role's colour (:func:`jet_mj.record.role_colour`, grey for
-a robot without a known role): the
-field of view (a translucent disc with its rim, or a wedge), the planned path
-over ``[t, t + T]`` and the NBV goal (a flat diamond). Per track: its 3-sigma
-ellipse (a flat translucent ellipsoid) and its mean (a sphere), in
-:data:`jet_mj.record.TRACK_COLOUR`; a line from each robot to its assigned
-track; this step's detections (white spheres).
+a robot without a known role): the field of view (a translucent disc with its
+rim, or a wedge), the planned path over what is left of the planning horizon
+(a lighter tint) and the NBV goal (a flat diamond). Per track, in
+:data:`jet_mj.record.TRACK_COLOUR`: its 3-sigma ellipse (a flat translucent
+ellipsoid, outlined above the OIs) and its mean (a sphere above the OIs, so an
+OI does not hide its track). A line from each robot to its assigned track;
+this step's detections (white spheres, above the OIs).
 """
 
 from __future__ import annotations
@@ -25,12 +26,17 @@ from jet_mj.record import (  # noqa: E402
     ASSIGNMENT_COLOUR,
     DETECTION_COLOUR,
     TRACK_COLOUR,
+    ellipse_polylines,
     planned_paths,
     role_colour,
 )
+from jet_mj.record.raster import lighter  # noqa: E402
 from jet_mj.record.snapshot import StepSnapshot  # noqa: E402
 from jet_mj.scenario import Scenario  # noqa: E402
 from jet_mj.sensing.detector import DetectionModel  # noqa: E402
+
+_ABOVE_OIS_M = 0.47
+"""Height of the track marks drawn over the OIs (their tops are at 0.45 m), m."""
 
 
 def rot2(theta: float) -> np.ndarray:
@@ -127,38 +133,49 @@ class SceneOverlays:
                 for a, b in zip(pts[:-1], pts[1:], strict=True):
                     line(a, b, rgba)
         # Planned paths from now to t + T.
+        # Lighter than the field of view they cross, and wider than its rim.
         paths = planned_paths(snap.references, t_s, self._horizon_s, self._plan_samples)
         for i, path in enumerate(paths[:len(colours)]):
             pts = np.column_stack([path, np.full(len(path), 2 * z)])
+            rgba = _rgba(lighter(role_colour(roles[i] if i < len(roles) else ""), 0.45))
             for a, b in zip(pts[:-1], pts[1:], strict=True):
-                line(a, b, colours[i], 1.5 * line_px)
+                line(a, b, rgba, 2.0 * line_px)
         # NBV goals: flat diamonds.
         if snap.nbv_goals is not None and colours:
             for i, goal in enumerate(np.asarray(snap.nbv_goals, dtype=float).reshape(-1, 2)):
                 solid(mujoco.mjtGeom.mjGEOM_BOX, (0.12, 0.12, 0.01), (*goal, 0.01),
                       rot2(math.pi / 4), colours[min(i, len(colours) - 1)])
-        # Tracks: 3-sigma ellipses (flat ellipsoids), their means, the assignment.
+        # Tracks: 3-sigma ellipses (flat ellipsoids on the floor, outlined above the OIs'
+        # tops, which would hide them from overhead), their means (above the OIs too),
+        # the assignment.
         yellow = _rgba(TRACK_COLOUR)
         ell = _rgba(TRACK_COLOUR, 0.35)
         means = {}
-        for tr in snap.tracks:
-            cov = np.asarray(tr.cov)[:2, :2]
-            lam, vec = np.linalg.eigh(cov)
+        if snap.tracks:
+            tr_means = np.array([np.asarray(tr.mean, dtype=float)[:2] for tr in snap.tracks])
+            tr_covs = np.array([np.asarray(tr.cov, dtype=float)[:2, :2] for tr in snap.tracks])
+            outlines = ellipse_polylines(tr_means, tr_covs, n_sigma=3.0, n_points=25)
+        for k, tr in enumerate(snap.tracks):
+            lam, vec = np.linalg.eigh(tr_covs[k])
             half = 3.0 * np.sqrt(np.maximum(lam, 1e-8))
             ang = math.atan2(vec[1, 1], vec[0, 1])
-            mean = np.asarray(tr.mean)[:2]
+            mean = tr_means[k]
             means[tr.id] = mean
             solid(mujoco.mjtGeom.mjGEOM_ELLIPSOID, (half[1], half[0], 0.005), (*mean, 0.006),
                   rot2(ang), ell)
-            solid(mujoco.mjtGeom.mjGEOM_SPHERE, (0.05, 0.05, 0.05), (*mean, 0.05), eye, yellow)
+            rim = np.column_stack([outlines[k], np.full(len(outlines[k]), _ABOVE_OIS_M)])
+            for a, b in zip(rim[:-1], rim[1:], strict=True):
+                line(a, b, yellow)
+            solid(mujoco.mjtGeom.mjGEOM_SPHERE, (0.05, 0.05, 0.05), (*mean, _ABOVE_OIS_M), eye,
+                  yellow)
         link = _rgba(ASSIGNMENT_COLOUR, 0.7)
         for r_i, tid in snap.assignment.items():
             if tid in means and r_i < len(poses):
                 line(np.array([*poses[r_i, :2], 0.05]), np.array([*means[tid], 0.05]), link)
         det_rgba = _rgba(DETECTION_COLOUR)
         for d in snap.detections:
-            solid(mujoco.mjtGeom.mjGEOM_SPHERE, (0.06, 0.06, 0.06), (*d.xy_m, 0.06), eye,
-                  det_rgba)
+            solid(mujoco.mjtGeom.mjGEOM_SPHERE, (0.06, 0.06, 0.06),
+                  (*d.xy_m, _ABOVE_OIS_M + 0.02), eye, det_rgba)
 
 
 __all__ = ["SceneOverlays", "rot2"]
