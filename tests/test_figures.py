@@ -25,6 +25,8 @@ from jet_mj.record.figures import (
     plot_monte_carlo,
     plot_multi_robot,
     plot_run,
+    plot_run_timeseries,
+    plot_run_trajectory,
     plot_single_robot,
     save_figure,
     single_robot_panel,
@@ -254,3 +256,68 @@ def test_bench_figure_shows_each_goal_against_its_threshold(tmp_path: Path) -> N
     assert sorted(round(b.get_height(), 2) for b in ax_ep.patches) == [2.4, 2.5]
     (png,) = save_figure(fig, tmp_path / "bench", ("png",))
     assert png.read_bytes().startswith(b"\x89PNG")
+
+
+def _drawn(ax) -> list:
+    """The artists a figure draws in ``ax`` (its lines, collections, patches, images)."""
+    return [a for a in (*ax.lines, *ax.collections, *ax.patches, *ax.images) if a.get_visible()]
+
+
+def test_trajectory_legend_names_every_glyph_and_sits_outside_the_data(run_dir: Path) -> None:
+    """Every artist's gid is a legend label (or the walls, or the colour bar's image),
+    every label names something drawn, and the legend does not overlap the axes."""
+    from jet_mj.record.figures import END_LABEL, PAPER_RED, PAPER_YELLOW, START_LABEL
+
+    fig = plot_run_trajectory(load_trajectory(run_dir))
+    ax = fig.axes[0]
+    (legend,) = fig.legends
+    labels = [t.get_text() for t in legend.get_texts()]
+    assert len(labels) == len(set(labels))
+    gids = {a.get_gid() for a in _drawn(ax)}
+    assert None not in gids
+    assert gids - set(labels) <= {"_arena", "_heatmap"}, gids - set(labels)
+    assert set(labels) <= gids, set(labels) - gids
+    # The synthetic run has them all: start and end markers, planned paths, NBV goals,
+    # true OIs, tracks and a detection, and one entry per robot.
+    for needed in ("robot 0", "robot 1", START_LABEL, END_LABEL, "true OI paths",
+                   "confirmed tracks' means", "detections"):
+        assert needed in labels, needed
+    assert any(lab.startswith("planned paths") for lab in labels)
+    assert any(lab.startswith("NBV goals") for lab in labels)
+    assert "_heatmap" in gids and fig.axes[1].get_ylabel().endswith("(m$^{-2}$)")
+    fig.canvas.draw()
+    box, data = legend.get_window_extent(), ax.get_window_extent()
+    assert box.y1 <= data.y0 or box.x0 >= data.x1, (box, data)
+    # Robots have distinct colours, none the OIs' red or the tracks' yellow; each robot's
+    # planned paths are drawn in its own colour (dashed), not in another robot's.
+    colours = {}
+    for line in ax.lines:
+        if line.get_gid().startswith("robot "):
+            colours[line.get_gid()] = line.get_color()
+    assert len(set(colours.values())) == len(colours) == 2
+    assert not {PAPER_RED, PAPER_YELLOW} & set(colours.values())
+    plans = [ln for ln in ax.lines if ln.get_gid().startswith("planned paths")]
+    assert {p.get_color() for p in plans} == set(colours.values())
+    assert all(p.get_linestyle() == "--" for p in plans)
+
+
+def test_timeseries_panels_are_named_with_their_units(run_dir: Path) -> None:
+    fig = plot_run_timeseries(load_trajectory(run_dir))
+    panels = [ax for ax in fig.axes if ax.get_title(loc="left")]
+    assert len(panels) == len(fig.axes) >= 7
+    ylabels = [ax.get_ylabel() for ax in panels]
+    assert "reference error (m)" in ylabels
+    assert not any("tracking err" in y for y in ylabels)
+    titles = [ax.get_title(loc="left") for ax in panels]
+    assert any(t.startswith("Controller") and "reference" in t for t in titles)
+    roles = panels[titles.index("Roles (the planner's label per robot)")]
+    role_labels = [t.get_text() for t in roles.get_legend().get_texts()]
+    assert role_labels == ["exploring", "tracking (chance-constrained)"]
+    # One unit per panel: the planner's ms timings apart from the rest.
+    timing = panels[titles.index("Planner: computation time")]
+    assert timing.get_ylabel() == "time (ms)"
+    assert [t.get_text() for t in timing.get_legend().get_texts()] == ["nbv_ms", "path_ms"]
+    fig.canvas.draw()
+    for ax in panels:
+        if ax.get_legend() is not None:  # right of the panel, outside its data
+            assert ax.get_legend().get_window_extent().x0 >= ax.get_window_extent().x1 - 1

@@ -87,6 +87,8 @@ def test_short_clip_has_duration_x_30_frames_the_size_and_moves(
     info = json.loads((tmp_path / "video.json").read_text())
     assert info["frames"] == 30 and info["gl_renderer"] == gl["gl_renderer"]
     assert info["gl_renderer"] and info["render_fps"] > 0
+    assert info["params"]["heat_scale"] == "episode"
+    assert info["heat_scale_top_m-2"] == pytest.approx(video.heat_top_m2) and video.heat_top_m2 > 0
     assert sorted(p.name for p in tmp_path.iterdir()) == ["video.json", "video.mp4"]
 
 
@@ -278,6 +280,8 @@ def test_cli_video_writes_mp4_and_json(tmp_path: Path, gl: dict[str, str],
     (["--video-camera", "robot9"], "--video-camera"),
     (["--video-camera", "sideways"], "--video-camera"),
     (["--video-pip", "7"], "--video-pip"),
+    (["--video-heat-scale", "-1"], "--video-heat-scale"),
+    (["--video-heat-scale", "peak"], "--video-heat-scale"),
 ])
 def test_bad_video_options_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str],
                                   args: list[str], needle: str) -> None:
@@ -315,3 +319,103 @@ def test_gl_backend_not_strict_leaves_mujoco_gl_unset_without_a_backend() -> Non
     env: dict[str, str] = {}
     assert choose_gl_backend(env, strict=False, **probes) == "" and "MUJOCO_GL" not in env
     assert choose_gl_backend(env, **probes) == "egl" and env["MUJOCO_GL"] == "egl"
+
+
+# ---------------------------------------------------------------------------
+# The side panel and its legend (numpy only: no OpenGL needed)
+# ---------------------------------------------------------------------------
+
+
+def test_panel_legend_shows_each_role_kind_and_every_glyph() -> None:
+    from jet_mj.record import ROLE_COLOURS, ROLE_DESCRIPTIONS
+    from jet_mj.record.raster import TextRenderer
+    from jet_mj.record.video_panel import SidePanel, panel_legend
+
+    roles = ("exploring", "tracking 3", "pursuit 4", "failed", "placeholder")
+    legend = panel_legend(roles)
+    assert legend.role_kinds == ("exploring", "tracking", "pursuit", "failed", "other")
+    labels = legend.labels()
+    assert [f"r{i}" for i in range(5)] == [name for name, _, _ in legend.robots]
+    for shown in ("r1  tracking track 3", "r2  pursuit track 4", "r3  failed",
+                  "r4  placeholder"):
+        assert shown in labels, shown
+    assert not any("OI k" in lab for lab in labels)  # the real roles, not a placeholder
+    for mark in ("true OI", "track: mean, 3σ ellipse", "detection (this step)",
+                 "assignment robot → track", "planned path (rest of horizon)", "field of view",
+                 "NBV goal"):
+        assert mark in labels, mark
+    # JET's three kinds are always in the key; planners without NBV goals draw none.
+    plain = panel_legend(("exploring",) * 3, has_nbv=False)
+    assert plain.role_kinds == ("exploring", "tracking", "pursuit")
+    assert "NBV goal" not in plain.labels()
+    # Drawn: every role kind of the key and each robot's role colour appear in the panel.
+    panel = SidePanel(560, 720, 17, "paper-multi  seed 0", (-6.0, 6.0, -6.0, 6.0), TextRenderer())
+    img = panel.static(roles, np.zeros((48, 48, 3), dtype=np.uint8), 0.04, False, "scale", 1,
+                       True)
+    assert panel.legend == legend and panel.map_box is not None
+    for kind in legend.role_kinds:
+        assert np.all(img == ROLE_COLOURS[kind], axis=-1).sum() > 20, kind
+    assert ROLE_DESCRIPTIONS["pursuit"] == "pursuit (hybrid)"
+
+
+def test_heat_scale_is_fixed_per_episode_by_default_and_follows_the_option() -> None:
+    from jet_mj.record import parse_heat_scale
+    from jet_mj.record.video_panel import EPISODE_HEADROOM, HeatScale
+
+    peaks = [0.0, 0.01, 0.05, 0.02, 0.2]
+    episode = HeatScale()
+    assert [episode.top(p) for p in peaks] == [0.0] + [EPISODE_HEADROOM * 0.01] * 4
+    assert episode.fixed_top == EPISODE_HEADROOM * 0.01
+    assert [HeatScale("frame").top(p) for p in peaks] == peaks
+    assert HeatScale("frame").fixed_top is None
+    assert [HeatScale(0.03).top(p) for p in peaks] == [0.03] * 5
+    assert parse_heat_scale(" Frame ") == "frame" and parse_heat_scale("0.5") == 0.5
+    for bad in ("peak", "-1", "0", "inf", "nan", True):
+        with pytest.raises(ValueError):
+            parse_heat_scale(bad)
+
+
+@pytest.mark.parametrize(("heat_scale", "expect"), [
+    ("episode", "fixed"), ("frame", "peaks"), (0.05, "number")])
+def test_recorder_heat_scale_over_an_episode(tmp_path: Path, heat_scale: str | float,
+                                             expect: str) -> None:
+    """The recorder's colour-scale top, refreshed at every step, as the belief sharpens.
+
+    Only :meth:`VideoRecorder.log_step` runs (it makes the heat maps), so no
+    OpenGL context is needed.
+    """
+    from jet_mj.gaussians import GaussianMixture
+    from jet_mj.record import HeatmapGrid, belief_heatmap
+    from jet_mj.record.snapshot import StepSnapshot
+    from jet_mj.record.video import VideoParams, VideoRecorder
+    from jet_mj.record.video_panel import EPISODE_HEADROOM
+
+    s = short(1.0)
+    video = VideoRecorder(tmp_path / "video.mp4", s,
+                          VideoParams(heatmap_every=1, heat_scale=heat_scale, progress=False),
+                          announce=False)
+    n = s.robots.count
+    tops, peaks = [], []
+    grid = HeatmapGrid.over(s.arena.bounds, 0.25)
+    for k, sd in enumerate((2.0, 1.0, 0.5, 0.25)):  # the belief concentrates
+        mix = GaussianMixture([1.0], [[1.0, 1.0]], [sd ** 2 * np.eye(2)])
+        snap = StepSnapshot(
+            t_s=0.1 * k, robot_poses_true=np.zeros((n, 3)), robot_poses_est=np.zeros((n, 3)),
+            robot_covs=np.tile(np.eye(3), (n, 1, 1)), target_states_true=np.zeros((0, 4)),
+            tracks=(), untracked=mix, untracked_scale=3.0, expected_untracked=3.0,
+            references=(), roles=("exploring",) * n, nbv_goals=None, assignment={},
+            detections=(), tracking_error_m=np.zeros(n))
+        video.log_step(snap)
+        tops.append(video.heat_top_m2)
+        peaks.append(float(belief_heatmap(mix, 3.0, grid).max()))
+    video.abort()
+    assert list(tmp_path.iterdir()) == []
+    assert peaks[-1] > 10 * peaks[0]
+    if expect == "fixed":
+        assert tops == [pytest.approx(EPISODE_HEADROOM * peaks[0])] * 4
+    elif expect == "peaks":
+        assert tops == pytest.approx(peaks)
+    else:
+        assert tops == [0.05] * 4
+    with pytest.raises(ValueError, match="VideoParams.heat_scale"):
+        VideoParams(heat_scale="auto")

@@ -463,6 +463,11 @@ class VideoRecorder:
         return self._frame.copy()
 
     @property
+    def heat_top_m2(self) -> float:
+        """Top of the heat map's colour scale at the last refresh, m^-2 (0 before one)."""
+        return self._heat_top
+
+    @property
     def render_s(self) -> float:
         """Time spent building, rendering and composing frames (both threads), s."""
         return self._prepare_s + self._compose_s
