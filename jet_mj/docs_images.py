@@ -1,9 +1,18 @@
-"""The images under ``docs/images/``, from a short episode.
+"""The images under ``docs/images/`` of one episode, with its video.
 
-``python -m jet_mj.docs_images [--out DIR] [--duration S]`` runs one and writes
-``video_frame.png``, ``run_trajectory.png``, ``run_timeseries.png`` and
-``multi_robot.png`` (:func:`make_docs_images`). Needs an OpenGL backend for the
-video frame: this module chooses one before MuJoCo is imported.
+``python -m jet_mj.docs_images [--out DIR] [--duration S] [--still-at S]`` runs
+paper-multi (its default planner, JET; seed 0; 60 s) with the trajectory
+recorder and the video, and writes (:func:`make_docs_images`):
+
+* ``video_start.png``, ``video_middle.png``, ``video_end.png``: the video's
+  first frame, the frame at half the duration and the last frame;
+* ``video_frame.png``: the frame at ``--still-at`` (8 s);
+* ``run_trajectory.png``, ``run_timeseries.png``: what ``jet-mj plot`` draws
+  from the run's ``trajectory.npz``;
+* ``multi_robot.png``: Fig. MultiRob's snapshots at t = 0, 2 and 8 s.
+
+Needs an OpenGL backend for the video: this module chooses one before MuJoCo
+is imported.
 """
 
 from __future__ import annotations
@@ -36,31 +45,53 @@ from jet_mj.record.video import VideoParams, VideoRecorder  # noqa: E402
 from jet_mj.scenario import load_scenario, resolve  # noqa: E402
 
 
+def still_times(duration_s: float, fps: int, still_at_s: float) -> dict[str, float]:
+    """Image name -> the time of the video frame it shows, s.
+
+    The start is the first frame (at ``1 / fps``), the middle the last frame
+    at or before half the duration, the end the last frame.
+    """
+    n = int(np.floor(duration_s * fps + 1e-6))
+    return {"video_start": 1.0 / fps, "video_middle": np.floor(n / 2) / fps,
+            "video_end": n / fps, "video_frame": min(still_at_s, n / fps)}
+
+
 def make_docs_images(out_dir: str | os.PathLike[str] = "docs/images", *,
-                     scenario: str = "paper-multi", seed: int = 0, duration_s: float = 8.0,
+                     scenario: str = "paper-multi", seed: int = 0, duration_s: float = 60.0,
                      still_at_s: float = 8.0,
                      log: Callable[[str], None] = lambda m: print(m, file=sys.stderr)
                      ) -> list[Path]:
-    """Run a short episode and write ``video_frame.png``, ``run_trajectory.png``,
-    ``run_timeseries.png`` and ``multi_robot.png`` into ``out_dir``.
+    """Run one episode and write the documentation's images into ``out_dir``.
 
-    Needs an OpenGL backend for the video frame (this module chooses one,
-    :func:`jet_mj.gl_backend.choose_gl_backend`, before MuJoCo loads).
+    Parameters
+    ----------
+    out_dir : where the PNGs go (created if needed).
+    scenario, seed : the episode (its scenario's planner).
+    duration_s : simulated time, s.
+    still_at_s : time of ``video_frame.png``, s.
+
+    Returns
+    -------
+    The paths written: the four video frames of :func:`still_times`,
+    ``run_trajectory.png``, ``run_timeseries.png`` and ``multi_robot.png``.
     """
     out = Path(out_dir)
     sc = load_scenario(scenario, [f"seed={seed}", f"duration_s={duration_s}"])
     sc = resolve(sc, spawn_rngs(sc.seed)["scenario"])
-    still: dict[str, np.ndarray] = {}
+    params = VideoParams(progress=False)
+    wanted = still_times(sc.duration_s, params.fps, still_at_s)
+    stills: dict[str, np.ndarray] = {}
 
     def grab(t: float, frame: np.ndarray) -> None:
-        if t <= still_at_s + 1e-9:
-            still["frame"] = frame.copy()
+        for name, t_want in wanted.items():
+            if abs(t - t_want) < 0.5 / params.fps:
+                stills[name] = frame.copy()
 
     with tempfile.TemporaryDirectory() as tmp:
         traj_rec = TrajectoryRecorder(Path(tmp) / "trajectory.npz", sc)
-        video = VideoRecorder(Path(tmp) / "video.mp4", sc, VideoParams(progress=False),
-                              on_frame=grab)
-        log(f"docs-images: running {scenario} seed {seed} for {duration_s} s ...")
+        video = VideoRecorder(Path(tmp) / "video.mp4", sc, params, on_frame=grab)
+        log(f"docs-images: running {scenario} seed {seed} ({sc.planner.name}) for "
+            f"{sc.duration_s:g} s ...")
         try:
             run_episode(sc, recorders=[traj_rec, video])
         except BaseException:
@@ -70,12 +101,14 @@ def make_docs_images(out_dir: str | os.PathLike[str] = "docs/images", *,
         traj_rec.close()
         traj = load_trajectory(tmp)
     out.mkdir(parents=True, exist_ok=True)
-    buf = io.BytesIO()
-    iio.imwrite(buf, still["frame"], extension=".png")
-    paths = [write_bytes_atomic(out / "video_frame.png", buf.getvalue())]
+    paths = []
+    for name in wanted:
+        buf = io.BytesIO()
+        iio.imwrite(buf, stills[name], extension=".png")
+        paths.append(write_bytes_atomic(out / f"{name}.png", buf.getvalue()))
     paths += save_figure(plot_run_trajectory(traj), out / "run_trajectory", ("png",))
     paths += save_figure(plot_run_timeseries(traj), out / "run_timeseries", ("png",))
-    snaps = [multi_robot_snapshot(traj, t) for t in (0.0, 2.0, min(8.0, duration_s))]
+    snaps = [multi_robot_snapshot(traj, t) for t in (0.0, 2.0, min(8.0, sc.duration_s))]
     paths += save_figure(plot_multi_robot(snaps, obstacles=traj.obstacles),
                          out / "multi_robot", ("png",))
     for p in paths:
@@ -84,18 +117,20 @@ def make_docs_images(out_dir: str | os.PathLike[str] = "docs/images", *,
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m jet_mj.docs_images [--out DIR] [--duration S]``."""
+    """``python -m jet_mj.docs_images [--out DIR] [--duration S] [--still-at S]``."""
     import argparse
 
     parser = argparse.ArgumentParser(prog="python -m jet_mj.docs_images")
     parser.add_argument("--out", default="docs/images")
-    parser.add_argument("--duration", type=float, default=8.0)
+    parser.add_argument("--duration", type=float, default=60.0, help="simulated s (60)")
+    parser.add_argument("--still-at", type=float, default=8.0,
+                        help="time of video_frame.png, s (8)")
     args = parser.parse_args(argv)
-    make_docs_images(args.out, duration_s=args.duration, still_at_s=args.duration)
+    make_docs_images(args.out, duration_s=args.duration, still_at_s=args.still_at)
     return 0
 
 
-__all__ = ["make_docs_images"]
+__all__ = ["make_docs_images", "still_times"]
 
 if __name__ == "__main__":
     sys.exit(main())

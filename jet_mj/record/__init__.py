@@ -2,13 +2,17 @@
 
 * :mod:`jet_mj.record.snapshot` -- what recorders see (:class:`StepSnapshot`, ``Recorder``);
 * :mod:`jet_mj.record.rerun_log` -- ``DIR/recording.rrd``;
-* :mod:`jet_mj.record.video` -- ``DIR/video.mp4`` (the only recorder that imports MuJoCo);
+* :mod:`jet_mj.record.video` -- ``DIR/video.mp4`` (the only recorder that imports MuJoCo),
+  with :mod:`~jet_mj.record.video_scene` (overlays in the 3-D scene),
+  :mod:`~jet_mj.record.video_panel` (heat map and legend),
+  :mod:`~jet_mj.record.raster` (text and shapes in frames),
+  :mod:`~jet_mj.record.video_gl` (OpenGL) and :mod:`~jet_mj.record.video_encoder` (ffmpeg);
 * :mod:`jet_mj.record.trajectory` -- ``DIR/trajectory.npz``;
 * :mod:`jet_mj.record.figures` -- the run's and the paper's figures.
 
 This module holds what they share, all numpy only (no MuJoCo, Rerun or
-matplotlib): role colours, covariance ellipses and the belief heat map on a
-grid. The choice of an off-screen OpenGL backend is :mod:`jet_mj.gl_backend`'s
+matplotlib): role and robot colours, covariance ellipses and the belief heat
+map on a grid. The choice of an off-screen OpenGL backend is :mod:`jet_mj.gl_backend`'s
 (re-exported here as :func:`choose_gl_backend`).
 """
 
