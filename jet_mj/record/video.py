@@ -155,7 +155,6 @@ class VideoParams:
                              "heatmap_cell_m > 0 are required")
 
 
-
 @dataclass(frozen=True)
 class _FrameJob:
     """What one frame shows, copied at its time in the episode's thread."""
@@ -170,7 +169,6 @@ class _FrameJob:
     roles: tuple[str, ...]
     heat: tuple[np.ndarray | None, float, bool, int]  # image, scale top, saturated, version
     has_nbv: bool
-
 
 
 class VideoRecorder:
