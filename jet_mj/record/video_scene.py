@@ -132,7 +132,7 @@ class SceneOverlays:
                 line(origin, pts[-1], rgba)
                 for a, b in zip(pts[:-1], pts[1:], strict=True):
                     line(a, b, rgba)
-        # Planned paths from now to t + T.
+        # Planned paths over what is left of the horizon (sampled over [t, t + T]).
         # Lighter than the field of view they cross, and wider than its rim.
         paths = planned_paths(snap.references, t_s, self._horizon_s, self._plan_samples)
         for i, path in enumerate(paths[:len(colours)]):
