@@ -115,6 +115,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--heatmap-every", type=_positive_int, default=5, metavar="N",
                      help="belief heat map every N planning steps in the recording, the video "
                           "and trajectory.npz (default 5)")
+    run.add_argument("--belief-components", type=_non_negative_int, default=16, metavar="N",
+                     help="the most belief components the recording draws, the heaviest "
+                          "inside the arena (default 16; 0: none)")
     run.add_argument("--set", dest="overrides", action="append", default=[],
                      metavar="KEY=VALUE", help="override a scenario field, e.g. planner.alpha=0.25")
     run.add_argument("--path-workers", type=_positive_int, default=1, metavar="N",
@@ -305,7 +308,8 @@ def _run_into(args: argparse.Namespace, scenario: Any, camera: Any, out: Path
                   "recording only", file=sys.stderr)
         recorders.append(RerunRecorder(
             out / "recording.rrd", scenario,
-            RerunParams(heatmap_every=args.heatmap_every, spawn=args.rerun_spawn),
+            RerunParams(heatmap_every=args.heatmap_every, spawn=args.rerun_spawn,
+                        belief_components_shown=args.belief_components),
             scenario_toml=dump_scenario(scenario)))
 
     bar = None

@@ -4,50 +4,63 @@ Layout
 ------
 Time is the ``sim_time`` timeline (seconds of simulated time). Entity paths:
 
-===================================  ===============  ==========================================
-path                                 archetype        what
-===================================  ===============  ==========================================
-``world``                            Transform3D      static y flip (Rerun's 2-D views are y-down)
-``world/arena``                      LineStrips2D     static: the walls' inner outline
-``world/obstacles``                  Boxes2D          static: box obstacles
-``world/robots/estimated``           Points2D         estimated positions, role colour and label
-``world/robots/estimated/heading``   Arrows2D         estimated headings
-``world/robots/estimated/covariance`` LineStrips2D    3-sigma position ellipses
-``world/robots/true``                Points2D         true positions
-``world/robots/true/heading``        Arrows2D         true headings
-``world/robots/fov``                 LineStrips2D     field of view (from the estimated pose)
-``world/robots/plan``                LineStrips2D     planned trajectory over ``[t, t + T]``
-``world/robots/nbv``                 Points2D         NBV goals (planners that have them)
-``world/assignment``                 LineStrips2D     robot -> assigned track
-``world/targets/true``               Points2D         true OI positions
-``world/tracks/mean``                Points2D         track means, labelled with the track id
-``world/tracks/covariance``          LineStrips2D     3-sigma ellipses of the tracks
-``world/detections``                 Points2D         this step's detections (world frame)
-``world/belief/heatmap``             Image            untracked-OI density (every k-th step),
-                                                      registered to the arena by a static
-                                                      Transform3D
-``world/belief/components``          LineStrips2D     2-sigma ellipses of the GM's primary
-                                                      components (every k-th step)
-``plots/localization/cov_norm_m2``   Scalars          per robot, see :func:`covariance_norm`
-``plots/tracks/cov_norm_m2/track<k>`` Scalars         per track
-``plots/controller/tracking_error_m`` Scalars         per robot, distance to the reference
-``plots/detection/...``              Scalars          ``count``; ``assigned_seen`` (share of
-                                                      assigned robots that saw their OI this
-                                                      step); ``predicted_at_horizon`` and
-                                                      ``realised_at_horizon`` (at each
-                                                      ``t0 + T``, see ``_horizon``)
-``plots/belief/...``                 Scalars          ``components`` (primaries),
-                                                      ``components_total`` (with mirror
-                                                      images), ``expected_untracked``,
-                                                      ``max_density_m-2``
-``plots/planner/<key>``              Scalars          every numeric entry of ``StepSnapshot.stats``
-                                                      (lists give one series per element)
-``log/planner``                      TextLog          non-numeric stats, when they change
-``log/faults``                       TextLog          a fault starting (WARN) or ending (INFO)
-``plots/faults/active``              Scalars          number of faults active at each step
-``plots/recorder/log_ms``            Scalars          this recorder's own time per step
-``meta/scenario``                    TextDocument     static: the resolved scenario (TOML)
-===================================  ===============  ==========================================
+=====================================  ===============  =========================================
+path                                   archetype        what
+=====================================  ===============  =========================================
+``world``                              Transform3D      static y flip (Rerun's 2-D views are y-down)
+``world/arena``                        LineStrips2D     static: the walls' inner outline
+``world/obstacles``                    Boxes2D          static: box obstacles
+``world/robots/estimated``             Points2D         estimated positions in the role colour;
+                                                        label ``rN role`` on hover
+``world/robots/estimated/heading``     Arrows2D         estimated headings
+``world/robots/estimated/covariance``  LineStrips2D     3-sigma position ellipses
+``world/robots/true``                  Points2D         true positions
+``world/robots/true/heading``          Arrows2D         true headings
+``world/robots/fov``                   LineStrips2D     field of view (from the estimated pose)
+``world/robots/plan``                  LineStrips2D     planned trajectory over ``[t, t + T]``
+``world/robots/nbv``                   Points2D         NBV goals (planners that have them)
+``world/assignment``                   LineStrips2D     robot -> assigned track
+``world/targets/true``                 Points2D         true OI positions
+``world/tracks/mean``                  Points2D         track means
+``world/tracks/covariance``            LineStrips2D     3-sigma ellipses of the tracks
+``world/detections``                   Points2D         this step's detections (world frame)
+``world/labels``                       Points2D         the visible labels ``rN``, ``OIj``, ``Tk``
+                                                        beside their markers, placed so that they
+                                                        do not overlap (:func:`place_labels`)
+``world/belief/heatmap``               Image            untracked-OI density (every k-th step),
+                                                        registered to the arena by a static
+                                                        Transform3D
+``world/belief/components``            LineStrips2D     2-sigma ellipses of the top-weighted
+                                                        components centred in the arena, cut at
+                                                        the walls (every k-th step)
+``legend``                             TextDocument     what the glyphs are and each robot's role
+                                                        (when the roles change)
+``plots/localization/cov_norm_m2``     Scalars          per robot, see :func:`covariance_norm`
+``plots/tracks/cov_norm_m2/track<k>``  Scalars          per track
+``plots/controller/tracking_error_m``  Scalars          per robot, distance to the reference
+``plots/detection/...``                Scalars          ``count``; ``assigned_seen`` (share of
+                                                        assigned robots that saw their OI this
+                                                        step); ``predicted_at_horizon`` and
+                                                        ``realised_at_horizon`` (at each
+                                                        ``t0 + T``, see ``_horizon``)
+``plots/belief/...``                   Scalars          ``components`` (primaries),
+                                                        ``components_total`` (with mirror
+                                                        images), ``expected_untracked``,
+                                                        ``max_density_m-2``
+``plots/planner/<unit>/<key>``         Scalars          every numeric entry of
+                                                        ``StepSnapshot.stats``, in the folder of
+                                                        its unit (:func:`planner_unit`; lists
+                                                        give one series per element)
+``log/planner``                        TextLog          non-numeric stats, when they change
+``log/faults``                         TextLog          a fault starting (WARN) or ending (INFO)
+``plots/faults/active``                Scalars          number of faults active at each step
+``plots/recorder/log_ms``              Scalars          this recorder's own time per step
+``meta/scenario``                      TextDocument     static: the resolved scenario (TOML)
+=====================================  ===============  =========================================
+
+The default blueprint (:func:`jet_mj.record.rerun_view.default_blueprint`)
+shows one unit per time-series panel; the file ends with one whose planner
+panels are those that hold data.
 
 Cost
 ----
@@ -73,7 +86,6 @@ from typing import Any
 
 import numpy as np
 import rerun as rr
-import rerun.blueprint as rrb
 
 from jet_mj.atomic_io import unique_temp_path
 from jet_mj.record import (
@@ -92,6 +104,17 @@ from jet_mj.record import (
     primary_components,
     role_colour,
 )
+from jet_mj.record.rerun_view import (
+    PLANNER_PANELS,
+    LabelStyle,
+    arena_bounds_2d,
+    clip_polylines,
+    default_blueprint,
+    lighten,
+    place_labels,
+    planner_unit,
+    top_components,
+)
 from jet_mj.record.snapshot import StepSnapshot
 from jet_mj.scenario import Scenario
 from jet_mj.sensing.detector import DetectionModel
@@ -99,6 +122,19 @@ from jet_mj.sensing.detector import DetectionModel
 TIMELINE = "sim_time"
 # Mahalanobis radius^2 of the 99.7 % region of a 2-D Gaussian ("3 sigma" in 2-D).
 _GATE_3SIGMA_2D = 11.62
+NBV_RADIUS_M = 0.12
+COMPONENT_COLOUR = (120, 220, 120)
+#: How far label text is mixed with white (:func:`jet_mj.record.rerun_view.lighten`).
+LABEL_TINT = 0.7
+LEGEND_TEXT = (
+    "**rN** robot N in its role's colour: heading, 3-sigma ellipse, field of view, planned "
+    "path, NBV goal (small disc); dark dot: true pose. **OIj** true OI. **Tk** track k, "
+    "3-sigma. Dots: detections. Green: heaviest belief components (2-sigma). Heat map: "
+    "untracked-OI density. Hover for full labels.")
+TRACK_RADIUS_M = 0.08
+#: The arena view's longer side in the default layout of a 1600x1000 viewer, px
+#: (the scale the labels are laid out for).
+LABEL_VIEW_PX = 720.0
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -115,6 +151,8 @@ class RerunParams:
         (a live viewer sees the data in blocks of this many steps).
     robot_sigma, track_sigma, component_sigma : Mahalanobis radii of the
         robot, track and GM-component ellipses.
+    belief_components_shown : the most GM components drawn, the heaviest of those
+        centred inside the arena (0: none). Their ellipses are cut at the walls.
     spawn : also stream to a Rerun viewer (spawned) when one can be shown.
     """
 
@@ -125,13 +163,15 @@ class RerunParams:
     robot_sigma: float = 3.0
     track_sigma: float = 3.0
     component_sigma: float = 2.0
+    belief_components_shown: int = 16
     spawn: bool = False
 
     def __post_init__(self) -> None:
-        for name in ("heatmap_every", "plan_samples", "flush_every"):
+        for name in ("heatmap_every", "plan_samples", "flush_every", "belief_components_shown"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"RerunParams.{name} = {v!r}: must be an integer >= 1")
+            low = 0 if name == "belief_components_shown" else 1
+            if isinstance(v, bool) or not isinstance(v, int) or v < low:
+                raise ValueError(f"RerunParams.{name} = {v!r}: must be an integer >= {low}")
         if self.plan_samples < 2:
             raise ValueError(f"RerunParams.plan_samples = {self.plan_samples}: must be >= 2")
         for name in ("heatmap_cell_m", "robot_sigma", "track_sigma", "component_sigma"):
@@ -187,32 +227,6 @@ class _Column:
         self.times, self.lengths, self.fields = [], [], {}
 
 
-def default_blueprint(scenario: Scenario) -> rrb.Blueprint:
-    """The top-down arena view beside the time series."""
-    xmin, xmax, ymin, ymax = scenario.arena.bounds
-    pad = 0.6
-    # The view is in the flipped frame (y' = -y), see the static ``world`` transform.
-    bounds = rrb.VisualBounds2D(x_range=[xmin - pad, xmax + pad],
-                                y_range=[-(ymax + pad), -(ymin - pad)])
-    plots = rrb.Vertical(
-        rrb.TimeSeriesView(name="covariance norms (m^2)", origin="/plots",
-                           contents=["+ /plots/tracks/**", "+ /plots/localization/**"]),
-        rrb.TimeSeriesView(name="detection", origin="/plots/detection"),
-        rrb.TimeSeriesView(name="planner", origin="/plots/planner"),
-        rrb.TimeSeriesView(name="belief", origin="/plots/belief"),
-        rrb.TimeSeriesView(name="controller", origin="/plots/controller"),
-    )
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Spatial2DView(name="arena (top-down)", origin="/", contents=["+ /world/**"],
-                              visual_bounds=bounds),
-            plots,
-            column_shares=[3, 2],
-        ),
-        collapse_panels=False,
-    )
-
-
 class RerunRecorder:
     """Writes one episode to an ``.rrd`` file (see the module docstring for the layout).
 
@@ -248,6 +262,13 @@ class RerunRecorder:
         self._columns: dict[str, _Column] = {}
         self._roles_key: tuple[str, ...] | None = None
         self._roles_rgba = np.zeros((0, 4), dtype=np.uint8)
+        self._label_colours = np.zeros((0, 4), dtype=np.uint8)
+        self._oi_label_rgba = _rgba(lighten(TRUE_OI_COLOUR, LABEL_TINT))
+        self._track_label_rgba = _rgba(lighten(TRACK_COLOUR, LABEL_TINT))
+        self._legend_roles: tuple[str, ...] | None = None
+        self._planner_units: set[str] = set()
+        x0, x1, y0, y1 = self._view = arena_bounds_2d(scenario)
+        self._label_style = LabelStyle(px_per_m=LABEL_VIEW_PX / max(x1 - x0, y1 - y0))
         self.log_time_s = 0.0  # this recorder's own wall time, s
         self.spawned = False
 
@@ -288,7 +309,8 @@ class RerunRecorder:
         rec.log("world/robots/true/heading", rr.Arrows2D.from_fields(
             colors=[(20, 20, 20)], radii=[0.015], draw_order=31.0), static=True)
         rec.log("world/robots/estimated", rr.Points2D.from_fields(
-            radii=[s.robots.footprint_radius_m], draw_order=30.0), static=True)
+            radii=[s.robots.footprint_radius_m], show_labels=False, draw_order=30.0),
+            static=True)
         rec.log("world/robots/estimated/heading", rr.Arrows2D.from_fields(
             radii=[0.025], draw_order=30.0), static=True)
         rec.log("world/robots/estimated/covariance", rr.LineStrips2D.from_fields(
@@ -298,20 +320,27 @@ class RerunRecorder:
         rec.log("world/robots/plan", rr.LineStrips2D.from_fields(
             radii=[0.03], draw_order=10.0), static=True)
         rec.log("world/robots/nbv", rr.Points2D.from_fields(
-            radii=[0.12], draw_order=11.0), static=True)
+            radii=[NBV_RADIUS_M], show_labels=False, draw_order=11.0), static=True)
         rec.log("world/assignment", rr.LineStrips2D.from_fields(
-            radii=[0.02], colors=[(255, 255, 255, 160)], draw_order=12.0), static=True)
+            radii=[0.02], colors=[(255, 255, 255, 160)], show_labels=False, draw_order=12.0),
+            static=True)
         rec.log("world/targets/true", rr.Points2D.from_fields(
-            radii=[s.targets.radius_m], colors=[TRUE_OI_COLOUR], draw_order=25.0), static=True)
+            radii=[s.targets.radius_m], colors=[TRUE_OI_COLOUR], show_labels=False,
+            draw_order=25.0), static=True)
         rec.log("world/tracks/mean", rr.Points2D.from_fields(
-            radii=[0.08], colors=[TRACK_COLOUR], draw_order=26.0), static=True)
+            radii=[TRACK_RADIUS_M], colors=[TRACK_COLOUR], show_labels=False,
+            draw_order=26.0), static=True)
         rec.log("world/tracks/covariance", rr.LineStrips2D.from_fields(
             radii=[0.025], colors=[TRACK_COLOUR], draw_order=24.0), static=True)
         rec.log("world/detections", rr.Points2D.from_fields(
-            radii=[0.07], colors=[DETECTION_COLOUR], draw_order=27.0), static=True)
+            radii=[0.07], colors=[DETECTION_COLOUR], show_labels=False, draw_order=27.0),
+            static=True)
+        # Points of radius 0: only their labels show, above everything else.
+        rec.log("world/labels", rr.Points2D.from_fields(
+            radii=[0.0], show_labels=True, draw_order=40.0), static=True)
         rec.log("world/belief/components", rr.LineStrips2D.from_fields(
             radii=[0.012], draw_order=4.0), static=True)
-        robots = [f"robot{i}" for i in range(self._n)]
+        robots = [f"r{i}" for i in range(self._n)]
         for path in ("plots/localization/cov_norm_m2", "plots/controller/tracking_error_m"):
             rec.log(path, rr.SeriesLines(names=robots, colors=self._robot_palette()),
                     static=True)
@@ -338,11 +367,16 @@ class RerunRecorder:
     # -- per step ---------------------------------------------------------
 
     def _colours(self, roles: tuple[str, ...]) -> np.ndarray:
-        """(n, 4) RGBA role colours, cached per role tuple (roles rarely change)."""
+        """(n, 4) RGBA role colours, cached per role tuple (roles rarely change).
+
+        Their light tints, for the robots' labels, are cached beside them.
+        """
         if roles != self._roles_key:
             self._roles_key = roles
-            self._roles_rgba = np.array([_rgba(role_colour(r, i)) for i, r in enumerate(roles)],
-                                        dtype=np.uint8).reshape(-1, 4)
+            rgb = [role_colour(r, i) for i, r in enumerate(roles)]
+            self._roles_rgba = np.array([_rgba(c) for c in rgb], dtype=np.uint8).reshape(-1, 4)
+            self._label_colours = np.array([_rgba(lighten(c, LABEL_TINT)) for c in rgb],
+                                           dtype=np.uint8).reshape(-1, 4)
         return self._roles_rgba
 
     def _col(self, path: str, archetype: type) -> _Column:
@@ -365,6 +399,11 @@ class RerunRecorder:
         heading_est = 0.4 * np.column_stack([c_est, s_est])
         heading_true = 0.3 * np.column_stack([np.cos(true[:, 2]), np.sin(true[:, 2])])
         labels = [f"r{i} {role}" for i, role in enumerate(s.roles)]
+        m = len(s.target_states_true)
+        oi_xy = np.asarray(s.target_states_true, dtype=float)[:, :2].reshape(m, 2)
+        k = len(s.tracks)
+        means = np.array([tr.mean[:2] for tr in s.tracks], dtype=float).reshape(k, 2)
+        covs = np.array([tr.cov[:2, :2] for tr in s.tracks], dtype=float).reshape(k, 2, 2)
 
         self._col("world/robots/estimated", rr.Points2D).add(
             t, n, positions=est[:, :2], colors=colours, labels=labels)
@@ -385,19 +424,20 @@ class RerunRecorder:
             goals = np.asarray(s.nbv_goals, dtype=float).reshape(-1, 2)
             self._col("world/robots/nbv", rr.Points2D).add(
                 t, len(goals), positions=goals, colors=colours[:len(goals)],
-                labels=[f"NBV r{i}" for i in range(len(goals))])
+                labels=[f"NBV goal of r{i}" for i in range(len(goals))])
 
-        m = len(s.target_states_true)
         self._col("world/targets/true", rr.Points2D).add(
-            t, m, positions=np.asarray(s.target_states_true)[:, :2].reshape(m, 2),
-            labels=[f"OI{j}" for j in range(m)])
+            t, m, positions=oi_xy, labels=[f"OI{j} (true)" for j in range(m)])
 
         tracks = {tr.id: tr for tr in s.tracks}
-        k = len(s.tracks)
-        means = np.array([tr.mean[:2] for tr in s.tracks]).reshape(k, 2)
-        covs = np.array([tr.cov[:2, :2] for tr in s.tracks]).reshape(k, 2, 2)
         self._col("world/tracks/mean", rr.Points2D).add(
             t, k, positions=means, labels=[f"track {tr.id}" for tr in s.tracks])
+        avoid = [est[:, :2] + heading_est, est[:, :2] + 0.5 * heading_est]
+        if s.nbv_goals is not None:
+            avoid.append(np.asarray(s.nbv_goals, dtype=float).reshape(-1, 2))
+        self._labels(t, est[:, :2], oi_xy, means, [tr.id for tr in s.tracks],
+                     self._label_colours, np.vstack(avoid))
+        self._legend(t, s.roles)
         self._col("world/tracks/covariance", rr.LineStrips2D).add(
             t, k, strips=ellipse_polylines(means, covs, p.track_sigma))
         pairs = [(r, tid) for r, tid in sorted(s.assignment.items()) if tid in tracks]
@@ -408,7 +448,7 @@ class RerunRecorder:
         d = len(s.detections)
         det_xy = np.array([dr.xy_m for dr in s.detections], dtype=float).reshape(d, 2)
         self._col("world/detections", rr.Points2D).add(
-            t, d, positions=det_xy, labels=[f"r{dr.robot}" for dr in s.detections])
+            t, d, positions=det_xy, labels=[f"detection by r{dr.robot}" for dr in s.detections])
 
         # Time series.
         self._scalar("plots/localization/cov_norm_m2", t, covariance_norm(s.robot_covs))
@@ -507,13 +547,16 @@ class RerunRecorder:
             if isinstance(value, dict):
                 self._log_stats(t, value, prefix=f"{name}/")
                 continue
-            path = "plots/planner/" + "/".join(rr.escape_entity_path_part(part)
-                                               for part in name.split("/"))
+            unit = planner_unit(name)
+            path = f"plots/planner/{unit}/" + "/".join(rr.escape_entity_path_part(part)
+                                                         for part in name.split("/"))
             if isinstance(value, bool | int | float | np.number | np.bool_):
                 self._scalar(path, t, float(value))
+                self._planner_units.add(unit)
             elif isinstance(value, list | tuple | np.ndarray) and len(value) and all(
                     isinstance(v, bool | int | float | np.number) for v in np.ravel(value)):
                 self._scalar(path, t, np.asarray(value, dtype=float))
+                self._planner_units.add(unit)
             else:
                 text = f"{name}: {value}"
                 if self._last_text.get(name) != text:
@@ -548,13 +591,47 @@ class RerunRecorder:
         rgba[..., 3] = 190
         rec.log("world/belief/heatmap", rr.Image(rgba, color_model="RGBA", draw_order=-20.0))
         self._scalar("plots/belief/max_density_m-2", t, vmax)
-        w, mu, cov = primary_components(s.untracked, self._bounds)
+        w, mu, cov = top_components(*primary_components(s.untracked, self._bounds),
+                                    self.params.belief_components_shown)
+        strips: list[np.ndarray] = []
+        cols = np.zeros((0, 4), dtype=np.uint8)
         if len(w):
             alpha = np.clip(40 + 215 * w / w.max(), 40, 255).astype(np.uint8)
-            cols = np.column_stack([np.tile([120, 220, 120], (len(w), 1)), alpha])
-            rec.log("world/belief/components", rr.LineStrips2D(
-                ellipse_polylines(mu, cov, self.params.component_sigma, n_points=25),
-                colors=cols.astype(np.uint8)))
+            rgba = np.column_stack([np.tile(COMPONENT_COLOUR, (len(w), 1)), alpha])
+            strips, owner = clip_polylines(
+                ellipse_polylines(mu, cov, self.params.component_sigma, n_points=33),
+                self._bounds)
+            cols = rgba[owner].astype(np.uint8)
+        # Logged also when empty, so the last step's ellipses do not linger.
+        rec.log("world/belief/components", rr.LineStrips2D(strips, colors=cols))
+
+    def _labels(self, t: float, robots: np.ndarray, ois: np.ndarray, tracks: np.ndarray,
+                track_ids: Sequence[int], colours: np.ndarray, avoid: np.ndarray) -> None:
+        """The visible labels ``rN``, ``OIj``, ``Tk`` beside their markers (``world/labels``)."""
+        n, m, k = len(robots), len(ois), len(tracks)
+        texts = ([f"r{i}" for i in range(n)] + [f"OI{j}" for j in range(m)]
+                 + [f"T{tid}" for tid in track_ids])
+        kinds = ["robot"] * n + ["oi"] * m + ["track"] * k
+        radii = np.concatenate([np.full(n, self._scenario.robots.footprint_radius_m),
+                                np.full(m, self._scenario.targets.radius_m),
+                                np.full(k, TRACK_RADIUS_M)])
+        anchors = np.vstack([robots, ois, tracks]).reshape(-1, 2)
+        xy = place_labels(anchors, radii, texts, kinds, self._label_style, self._view,
+                          avoid=avoid, avoid_radius_m=NBV_RADIUS_M)
+        rgba = np.vstack([colours, np.tile(self._oi_label_rgba, (m, 1)),
+                          np.tile(self._track_label_rgba, (k, 1))])
+        self._col("world/labels", rr.Points2D).add(
+            t, len(texts), positions=xy, colors=rgba, labels=texts)
+
+    def _legend(self, t: float, roles: tuple[str, ...]) -> None:
+        """``legend``: what the glyphs are, and the robots' roles (when they change)."""
+        if roles == self._legend_roles:
+            return
+        self._legend_roles = roles
+        who = " · ".join(f"**r{i}** {role}" for i, role in enumerate(roles))
+        self._rec.set_time(TIMELINE, duration=t)
+        self._rec.log("legend", rr.TextDocument(f"{who}\n\n{LEGEND_TEXT}",
+                                                media_type="text/markdown"))
 
     def _flush(self) -> None:
         for path, col in self._columns.items():
@@ -564,8 +641,16 @@ class RerunRecorder:
         """Nothing at the control rate: the recording samples every planning step."""
 
     def close(self) -> Path:
-        """Send what is buffered, flush, close and move the recording into place."""
+        """Send what is buffered and the final blueprint, close and move the file into place.
+
+        The final blueprint has a planner panel for each unit folder that holds
+        data (:func:`jet_mj.record.rerun_view.planner_unit`); opening the file
+        shows it.
+        """
         self._flush()
+        units = [u for u in PLANNER_PANELS if u in self._planner_units]
+        self._rec.send_blueprint(default_blueprint(self._scenario, units),
+                                 make_active=True, make_default=True)
         self._rec.flush()
         self._rec.disconnect()
         os.replace(self._tmp, self._path)
