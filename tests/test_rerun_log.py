@@ -25,7 +25,15 @@ from controllers import Reference
 from jet_mj.cli import main
 from jet_mj.gaussians import GaussianMixture
 from jet_mj.planning.base import TrackInfo
+from jet_mj.record import ellipse_polylines
 from jet_mj.record.rerun_log import RerunParams, RerunRecorder, step_entity_paths
+from jet_mj.record.rerun_view import (
+    LabelStyle,
+    clip_polylines,
+    place_labels,
+    planner_unit,
+    top_components,
+)
 from jet_mj.record.snapshot import DetectionRecord, StepSnapshot
 from jet_mj.scenario import Scenario, scenario_from_dict
 
@@ -122,8 +130,9 @@ def test_expected_entity_paths_exist(recording: Path) -> None:
         "/plots/detection/assigned_seen", "/plots/detection/predicted_at_horizon",
         "/plots/detection/realised_at_horizon", "/plots/belief/components",
         "/plots/belief/components_total", "/plots/belief/expected_untracked",
-        "/plots/planner/nbv_ms", "/plots/planner/path_ms", "/plots/planner/solver_failures",
-        "/plots/planner/stage/assign_ms", "/log/planner"}
+        "/plots/planner/ms/nbv_ms", "/plots/planner/ms/path_ms",
+        "/plots/planner/count/solver_failures", "/plots/planner/ms/stage/assign_ms",
+        "/log/planner", "/world/labels", "/legend"}
     assert expected <= temporal, sorted(expected - temporal)
     assert {"/world", "/world/arena", "/world/obstacles", "/meta/scenario"} <= static
     # The arena is static only: logged once, never on the timeline.
@@ -198,7 +207,7 @@ def test_text_stats_are_logged_when_they_change(recording: Path) -> None:
 def test_rrd_print_lists_the_entities_and_a_blueprint_ships(recording: Path) -> None:
     proc = run_rerun("rrd", "print", str(recording))
     assert proc.returncode == 0, proc.stderr
-    for path in ("/world/robots/estimated", "/world/belief/heatmap", "/plots/planner/nbv_ms"):
+    for path in ("/world/robots/estimated", "/world/belief/heatmap", "/plots/planner/ms/nbv_ms"):
         assert path in proc.stdout
     assert rr.chunk.RrdReader(recording).blueprints(), "no default blueprint in the file"
 
@@ -212,7 +221,9 @@ def test_abort_leaves_nothing(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("bad", [{"heatmap_every": 0}, {"flush_every": 0},
-                                 {"plan_samples": 1}, {"heatmap_cell_m": -1.0}])
+                                 {"plan_samples": 1}, {"heatmap_cell_m": -1.0},
+                                 {"belief_components_shown": -1},
+                                 {"belief_components_shown": 2.5}])
 def test_params_are_validated(bad: dict) -> None:
     with pytest.raises(ValueError, match=next(iter(bad))):
         RerunParams(**bad)
@@ -234,3 +245,114 @@ def test_cli_writes_the_recording_by_default_and_spawn_degrades(
     rows = sum(c.num_rows for c in chunks(out / "recording.rrd")
                if c.entity_path == "/world/robots/true" and not c.is_static)
     assert rows == 5  # 0.5 s at dt = 0.1 s
+
+
+def _strips(recording: Path, path: str) -> list[list[np.ndarray]]:
+    """Each temporal row of a LineStrips2D entity: its strips, (q, 2) arrays."""
+    rows = []
+    for c in chunks(recording):
+        if c.entity_path != path or c.is_static:
+            continue
+        for row in c.to_record_batch().column("LineStrips2D:strips").to_pylist():
+            rows.append([np.array(strip, dtype=float).reshape(-1, 2) for strip in row or []])
+    return rows
+
+
+def test_belief_components_are_the_heaviest_and_stay_inside_the_walls(tmp_path: Path) -> None:
+    xmin, xmax, ymin, ymax = small_scenario().arena.bounds
+    one = write_recording(tmp_path / "one.rrd",
+                          RerunParams(heatmap_every=5, flush_every=5, belief_components_shown=1))
+    for row in _strips(one, "/world/belief/components"):
+        pts = np.vstack(row)
+        assert pts[:, 0].min() >= xmin - 1e-9 and pts[:, 0].max() <= xmax + 1e-9
+        assert pts[:, 1].min() >= ymin - 1e-9 and pts[:, 1].max() <= ymax + 1e-9
+        # Only the 0.6 component at (1, 1) (its 2-sigma ellipse lies inside the arena).
+        assert len(row) == 1 and np.allclose(pts[:-1].mean(axis=0), [1.0, 1.0], atol=1e-6)
+    # Both components (the default shows up to 16): the second one's 2-sigma ellipse
+    # crosses the wall y = ymin and is cut there.
+    rows = _strips(write_recording(tmp_path / "all.rrd"), "/world/belief/components")
+    assert rows and all(len(row) == 2 for row in rows)
+    for row in rows:
+        pts = np.vstack(row)
+        assert pts[:, 1].min() == pytest.approx(ymin) and pts[:, 1].max() <= ymax
+        assert xmin <= pts[:, 0].min() and pts[:, 0].max() <= xmax
+    none = write_recording(tmp_path / "none.rrd",
+                           RerunParams(heatmap_every=5, flush_every=5, belief_components_shown=0))
+    assert all(row == [] for row in _strips(none, "/world/belief/components"))
+
+
+def test_top_components_keep_the_heaviest_first() -> None:
+    w = np.array([0.1, 0.5, 0.2, 0.5])
+    mu, cov = np.arange(8.0).reshape(4, 2), np.tile(np.eye(2), (4, 1, 1))
+    kept_w, kept_mu, _ = top_components(w, mu, cov, 3)
+    assert kept_w.tolist() == [0.5, 0.5, 0.2]
+    assert kept_mu[:, 0].tolist() == [2.0, 6.0, 4.0]  # ties: the lower index first
+    assert len(top_components(w, mu, cov, 0)[0]) == 0
+
+
+def test_clip_polylines_cuts_an_ellipse_at_the_walls() -> None:
+    bounds = (-1.0, 1.0, -1.0, 1.0)
+    inside = ellipse_polylines(np.zeros((1, 2)), np.eye(2)[None] * 0.01, 2.0)
+    pieces, owner = clip_polylines(inside, bounds)
+    assert len(pieces) == 1 and owner.tolist() == [0]
+    np.testing.assert_allclose(pieces[0], inside[0], atol=1e-12)
+    # A circle of radius 1 about (1, 0): the part left of x = 1, one piece (joined across
+    # the polyline's start, which lies outside on the right), ending on the wall.
+    circle = ellipse_polylines(np.array([[1.0, 0.0]]), np.eye(2)[None], 1.0, n_points=65)
+    pieces, owner = clip_polylines(circle, bounds)
+    assert len(pieces) == 1
+    piece = pieces[0]
+    assert piece[:, 0].max() <= 1.0 + 1e-12 and piece[:, 1].min() >= -1.0 - 1e-12
+    np.testing.assert_allclose([piece[0, 0], piece[-1, 0]], [1.0, 1.0])
+    # A circle outside the rectangle leaves nothing.
+    far = ellipse_polylines(np.array([[5.0, 5.0]]), np.eye(2)[None], 1.0)
+    assert clip_polylines(far, bounds)[0] == []
+    # Starting inside and crossing a wall twice: one piece, the start and end joined.
+    right = ellipse_polylines(np.array([[0.5, 0.0]]), np.eye(2)[None] * 0.36, 1.0, n_points=65)
+    right = np.roll(right[:, :-1], 32, axis=1)  # start at the leftmost point, inside
+    right = np.concatenate([right, right[:, :1]], axis=1)
+    pieces, _ = clip_polylines(right, bounds)
+    assert len(pieces) == 1 and pieces[0][:, 0].max() <= 1.0 + 1e-12
+
+
+def _boxes(xy: np.ndarray, texts: list[str], style: LabelStyle) -> np.ndarray:
+    m = 1.0 / style.px_per_m
+    centre = xy - (0.0, style.drop_px * m)
+    half_w = np.array([0.5 * (style.char_px * len(t) + style.pad_px) * m for t in texts])
+    half_h = 0.5 * style.height_px * m
+    return np.column_stack([centre[:, 0] - half_w, centre[:, 0] + half_w,
+                            centre[:, 1] - half_h, centre[:, 1] + half_h])
+
+
+def test_labels_do_not_overlap() -> None:
+    style = LabelStyle(px_per_m=55.0)
+    # Five robots in a row (as paper-multi starts), an OI under a track, a crowd.
+    robots = np.column_stack([np.linspace(-1.6, 1.6, 5), np.zeros(5)])
+    ois = np.array([[3.0, 3.0], [3.05, 3.0], [-3.0, 2.0]])
+    tracks = np.array([[3.0, 3.02], [-2.98, 2.0]])
+    anchors = np.vstack([robots, ois, tracks])
+    texts = [f"r{i}" for i in range(5)] + ["OI0", "OI1", "OI2", "T0", "T1"]
+    kinds = ["robot"] * 5 + ["oi"] * 3 + ["track"] * 2
+    radii = np.array([0.2] * 5 + [0.15] * 3 + [0.08] * 2)
+    xy = place_labels(anchors, radii, texts, kinds, style, (-6.6, 6.6, -6.6, 6.6))
+    assert np.array_equal(xy, place_labels(anchors, radii, texts, kinds, style,
+                                           (-6.6, 6.6, -6.6, 6.6)))  # deterministic
+    boxes = _boxes(xy, texts, style)
+    for i in range(len(boxes)):
+        for j in range(i + 1, len(boxes)):
+            a, b = boxes[i], boxes[j]
+            overlap = min(a[1], b[1]) > max(a[0], b[0]) and min(a[3], b[3]) > max(a[2], b[2])
+            assert not overlap, (texts[i], texts[j])
+        # Beside its own marker: not on it, and not far from it.
+        a, (x, y), r = boxes[i], anchors[i], radii[i]
+        on = a[0] < x + r and a[1] > x - r and a[2] < y + r and a[3] > y - r
+        assert not on, texts[i]
+        assert np.hypot(*(0.5 * (a[[0, 2]] + a[[1, 3]]) - anchors[i])) < 1.5
+
+
+@pytest.mark.parametrize(("key", "unit"), [
+    ("nbv_ms", "ms"), ("stage/assign_ms", "ms"), ("time_left_s", "s"), ("path_failures", "count"),
+    ("solver_failures", "count"), ("constraint_slack_min", "1"), ("sweeping", "1"),
+    ("area_m2", "m2"), ("reach_m", "m")])
+def test_planner_stats_are_filed_by_unit(key: str, unit: str) -> None:
+    assert planner_unit(key) == unit
