@@ -2,8 +2,12 @@
 
 ``python -m jet_mj.docs_images [--out DIR] [--duration S]`` runs one and writes
 ``video_frame.png``, ``run_trajectory.png``, ``run_timeseries.png`` and
-``multi_robot.png`` (:func:`make_docs_images`). Needs an OpenGL backend for the
-video frame: this module chooses one before MuJoCo is imported.
+``multi_robot.png`` (:func:`make_docs_images`), then a longer one for
+``rerun_view.png``, the headless Rerun viewer's screenshot of its recording
+(:func:`make_rerun_view_image`; ``--only rerun_view`` writes that one alone).
+Needs an OpenGL backend for the video frame (this module chooses one before
+MuJoCo is imported) and a Vulkan driver for the viewer
+(:mod:`jet_mj.record.rerun_screenshot`).
 """
 
 from __future__ import annotations
@@ -31,9 +35,11 @@ from jet_mj.record.figures import (  # noqa: E402
     plot_run_trajectory,
     save_figure,
 )
+from jet_mj.record.rerun_log import RerunRecorder  # noqa: E402
+from jet_mj.record.rerun_screenshot import screenshot  # noqa: E402
 from jet_mj.record.trajectory import TrajectoryRecorder, load_trajectory  # noqa: E402
 from jet_mj.record.video import VideoParams, VideoRecorder  # noqa: E402
-from jet_mj.scenario import load_scenario, resolve  # noqa: E402
+from jet_mj.scenario import dump_scenario, load_scenario, resolve  # noqa: E402
 
 
 def make_docs_images(out_dir: str | os.PathLike[str] = "docs/images", *,
@@ -83,19 +89,53 @@ def make_docs_images(out_dir: str | os.PathLike[str] = "docs/images", *,
     return paths
 
 
+def make_rerun_view_image(out_dir: str | os.PathLike[str] = "docs/images", *,
+                          scenario: str = "paper-multi", seed: int = 0,
+                          duration_s: float = 25.0, at_s: float | None = None,
+                          log: Callable[[str], None] = lambda m: print(m, file=sys.stderr)
+                          ) -> Path:
+    """Run an episode with the Rerun recorder and write the viewer's ``rerun_view.png``.
+
+    Parameters
+    ----------
+    out_dir : where ``rerun_view.png`` goes.
+    scenario, seed, duration_s : the episode (JET on paper-multi, seed 0, 25 s).
+    at_s : the time the viewer shows, s (default: the last planning step).
+    """
+    sc = load_scenario(scenario, [f"seed={seed}", f"duration_s={duration_s}"])
+    sc = resolve(sc, spawn_rngs(sc.seed)["scenario"])
+    with tempfile.TemporaryDirectory() as tmp:
+        rec = RerunRecorder(Path(tmp) / "recording.rrd", sc, scenario_toml=dump_scenario(sc))
+        log(f"docs-images: running {scenario} seed {seed} for {duration_s} s (Rerun) ...")
+        try:
+            run_episode(sc, recorders=[rec])
+        except BaseException:
+            rec.abort()
+            raise
+        path = screenshot(rec.close(), Path(out_dir) / "rerun_view.png", time_s=at_s).path
+    log(f"docs-images: wrote {path}")
+    return path
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m jet_mj.docs_images [--out DIR] [--duration S]``."""
+    """``python -m jet_mj.docs_images [--out DIR] [--duration S] [--only NAME]``."""
     import argparse
 
     parser = argparse.ArgumentParser(prog="python -m jet_mj.docs_images")
     parser.add_argument("--out", default="docs/images")
     parser.add_argument("--duration", type=float, default=8.0)
+    parser.add_argument("--rerun-duration", type=float, default=25.0,
+                        help="simulated seconds of the episode behind rerun_view.png")
+    parser.add_argument("--only", choices=("rerun_view",),
+                        help="write only this image")
     args = parser.parse_args(argv)
-    make_docs_images(args.out, duration_s=args.duration, still_at_s=args.duration)
+    if args.only is None:
+        make_docs_images(args.out, duration_s=args.duration, still_at_s=args.duration)
+    make_rerun_view_image(args.out, duration_s=args.rerun_duration)
     return 0
 
 
-__all__ = ["make_docs_images"]
+__all__ = ["make_docs_images", "make_rerun_view_image"]
 
 if __name__ == "__main__":
     sys.exit(main())

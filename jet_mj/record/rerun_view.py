@@ -339,7 +339,7 @@ def default_blueprint(scenario: Scenario,
     if planner:  # tabs: the planner's statistics, one unit each
         plots.append(rrb.Tabs(*planner, name="planner"))
     return rrb.Blueprint(
-        rrb.Horizontal(arena, rrb.Vertical(*plots, row_shares=[4, 1][:len(plots)]),
+        rrb.Horizontal(arena, rrb.Vertical(*plots, row_shares=[5, 1][:len(plots)]),
                        column_shares=[5, 6]),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
