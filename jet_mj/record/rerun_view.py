@@ -232,11 +232,14 @@ def place_labels(anchors: np.ndarray, radii: np.ndarray, texts: Sequence[str],
     m = 1.0 / style.px_per_m
     half_h = 0.5 * style.height_px * m
     gap = style.gap_px * m
-    markers = np.column_stack([xy[:, 0] - r, xy[:, 0] + r, xy[:, 1] - r, xy[:, 1] + r])
     pts = np.zeros((0, 2)) if avoid is None else np.asarray(avoid, dtype=float).reshape(-1, 2)
-    extra = np.column_stack([pts[:, 0] - avoid_radius_m, pts[:, 0] + avoid_radius_m,
-                             pts[:, 1] - avoid_radius_m, pts[:, 1] + avoid_radius_m])
-    placed = np.zeros((0, 4))
+    # What a label must not cover: every marker (a label's candidates never touch its
+    # own), the avoid points, then the labels placed so far.
+    n_fixed = k + len(pts)
+    taken = np.empty((n_fixed + k, 4))
+    taken[:k] = np.column_stack([xy[:, 0] - r, xy[:, 0] + r, xy[:, 1] - r, xy[:, 1] + r])
+    taken[k:n_fixed] = np.column_stack([pts[:, 0] - avoid_radius_m, pts[:, 0] + avoid_radius_m,
+                                        pts[:, 1] - avoid_radius_m, pts[:, 1] + avoid_radius_m])
     out = np.empty((k, 2))
     for i in range(k):
         half_w = 0.5 * (style.char_px * len(texts[i]) + style.pad_px) * m
@@ -245,15 +248,14 @@ def place_labels(anchors: np.ndarray, radii: np.ndarray, texts: Sequence[str],
         centres = np.concatenate([xy[i] + dirs * reach, xy[i] + dirs * (2 * reach)])
         boxes = np.column_stack([centres[:, 0] - half_w, centres[:, 0] + half_w,
                                  centres[:, 1] - half_h, centres[:, 1] + half_h])
-        cost = (_overlap(boxes, placed) + _overlap(boxes, np.delete(markers, i, axis=0))
-                + _overlap(boxes, extra))
+        cost = _overlap(boxes, taken[:n_fixed + i])
         if view is not None:
             x0, x1, y0, y1 = view
             inside = ((boxes[:, 0] >= x0) & (boxes[:, 1] <= x1)
                       & (boxes[:, 2] >= y0) & (boxes[:, 3] <= y1))
             cost = cost + np.where(inside, 0.0, 4.0 * half_w * half_h)
         best = int(np.argmin(cost))  # the first of the cheapest
-        placed = np.vstack([placed, boxes[best]])
+        taken[n_fixed + i] = boxes[best]
         out[i] = centres[best] + (0.0, style.drop_px * m)
     return out
 
