@@ -668,7 +668,7 @@ def step_entity_paths() -> tuple[str, ...]:
             "world/robots/estimated/covariance", "world/robots/true",
             "world/robots/true/heading", "world/robots/fov", "world/robots/plan",
             "world/targets/true", "world/tracks/mean", "world/tracks/covariance",
-            "world/assignment", "world/detections")
+            "world/assignment", "world/detections", "world/labels")
 
 
 __all__ = ["ROLE_COLOURS", "RerunParams", "RerunRecorder", "default_blueprint",
