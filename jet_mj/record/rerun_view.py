@@ -151,22 +151,23 @@ class LabelStyle:
     """The size of a Rerun label on screen, in pixels, and the view's scale.
 
     Rerun draws a point's label in a box centred below the point; the sizes are
-    those of the viewer's default font (0.41). Zooming in only separates labels.
+    those of the viewer's default font (0.41), measured on its screenshots, with
+    2 px of margin around the box. Zooming in only separates labels.
 
     Attributes
     ----------
     px_per_m : the arena view's scale, px per m (in the default layout).
     char_px : width of one character, px.
-    pad_px : the box's width beyond its text, px.
-    height_px : the box's height, px.
+    pad_px : the box's width beyond its text, margin included, px.
+    height_px : the box's height, margin included, px.
     drop_px : how far below its point Rerun draws the box's centre, px.
     gap_px : clearance between a marker and its label's box, px.
     """
 
     px_per_m: float
-    char_px: float = 6.5
-    pad_px: float = 10.0
-    height_px: float = 20.0
+    char_px: float = 7.5
+    pad_px: float = 14.0
+    height_px: float = 22.0
     drop_px: float = 12.0
     gap_px: float = 4.0
 
