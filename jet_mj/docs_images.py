@@ -11,8 +11,13 @@ recorder and the video, and writes (:func:`make_docs_images`):
   from the run's ``trajectory.npz``;
 * ``multi_robot.png``: Fig. MultiRob's snapshots at t = 0, 2 and 8 s.
 
-Needs an OpenGL backend for the video: this module chooses one before MuJoCo
-is imported.
+A second, 25 s run gives ``rerun_view.png``, the headless Rerun viewer's
+screenshot of its recording (:func:`make_rerun_view_image`; ``--only
+rerun_view`` writes that one alone).
+
+Needs an OpenGL backend for the video (this module chooses one before MuJoCo
+is imported) and a Vulkan driver for the viewer
+(:mod:`jet_mj.record.rerun_screenshot`).
 """
 
 from __future__ import annotations
@@ -40,9 +45,11 @@ from jet_mj.record.figures import (  # noqa: E402
     plot_run_trajectory,
     save_figure,
 )
+from jet_mj.record.rerun_log import RerunRecorder  # noqa: E402
+from jet_mj.record.rerun_screenshot import screenshot  # noqa: E402
 from jet_mj.record.trajectory import TrajectoryRecorder, load_trajectory  # noqa: E402
 from jet_mj.record.video import VideoParams, VideoRecorder  # noqa: E402
-from jet_mj.scenario import load_scenario, resolve  # noqa: E402
+from jet_mj.scenario import dump_scenario, load_scenario, resolve  # noqa: E402
 
 
 def still_times(duration_s: float, fps: int, still_at_s: float) -> dict[str, float]:
@@ -116,8 +123,36 @@ def make_docs_images(out_dir: str | os.PathLike[str] = "docs/images", *,
     return paths
 
 
+def make_rerun_view_image(out_dir: str | os.PathLike[str] = "docs/images", *,
+                          scenario: str = "paper-multi", seed: int = 0,
+                          duration_s: float = 25.0, at_s: float | None = None,
+                          log: Callable[[str], None] = lambda m: print(m, file=sys.stderr)
+                          ) -> Path:
+    """Run an episode with the Rerun recorder and write the viewer's ``rerun_view.png``.
+
+    Parameters
+    ----------
+    out_dir : where ``rerun_view.png`` goes.
+    scenario, seed, duration_s : the episode (JET on paper-multi, seed 0, 25 s).
+    at_s : the time the viewer shows, s (default: the last planning step).
+    """
+    sc = load_scenario(scenario, [f"seed={seed}", f"duration_s={duration_s}"])
+    sc = resolve(sc, spawn_rngs(sc.seed)["scenario"])
+    with tempfile.TemporaryDirectory() as tmp:
+        rec = RerunRecorder(Path(tmp) / "recording.rrd", sc, scenario_toml=dump_scenario(sc))
+        log(f"docs-images: running {scenario} seed {seed} for {duration_s} s (Rerun) ...")
+        try:
+            run_episode(sc, recorders=[rec])
+        except BaseException:
+            rec.abort()
+            raise
+        path = screenshot(rec.close(), Path(out_dir) / "rerun_view.png", time_s=at_s).path
+    log(f"docs-images: wrote {path}")
+    return path
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m jet_mj.docs_images [--out DIR] [--duration S] [--still-at S]``."""
+    """``python -m jet_mj.docs_images [--out DIR] [--duration S] [--still-at S] [--only NAME]``."""
     import argparse
 
     parser = argparse.ArgumentParser(prog="python -m jet_mj.docs_images")
@@ -125,12 +160,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=60.0, help="simulated s (60)")
     parser.add_argument("--still-at", type=float, default=8.0,
                         help="time of video_frame.png, s (8)")
+    parser.add_argument("--rerun-duration", type=float, default=25.0,
+                        help="simulated seconds of the episode behind rerun_view.png (25)")
+    parser.add_argument("--only", choices=("rerun_view",),
+                        help="write only this image")
     args = parser.parse_args(argv)
-    make_docs_images(args.out, duration_s=args.duration, still_at_s=args.still_at)
+    if args.only is None:
+        make_docs_images(args.out, duration_s=args.duration, still_at_s=args.still_at)
+    make_rerun_view_image(args.out, duration_s=args.rerun_duration)
     return 0
 
 
-__all__ = ["make_docs_images", "still_times"]
+__all__ = ["make_docs_images", "make_rerun_view_image", "still_times"]
 
 if __name__ == "__main__":
     sys.exit(main())
