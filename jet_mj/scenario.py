@@ -46,6 +46,7 @@ from jet_mj.scenario_limits import (
     fail,
 )
 from jet_mj.scenario_toml import MAX_NESTING, check_nesting, table_lines
+from jet_mj.tracking_metrics import MetricsConfig
 
 SCHEMA_VERSION = 1
 
@@ -624,6 +625,8 @@ class Scenario:
     duration_s : simulated seconds, in (0, 3600], at least ``planner.dt_s``; at most 36000
         planning steps and 1.8 million MuJoCo steps.
     obstacles : at most 64 boxes.
+    metrics : the parameters of the tracking metrics (GOSPA, OSPA, SIAP), which change
+        what is reported and never the run (:class:`jet_mj.tracking_metrics.MetricsConfig`).
     """
 
     name: str = "custom"
@@ -639,6 +642,7 @@ class Scenario:
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
     estimation: EstimationConfig = field(default_factory=EstimationConfig)
     prior: PriorConfig = field(default_factory=PriorConfig)
+    metrics: MetricsConfig = field(default_factory=MetricsConfig)
     faults: tuple[FaultConfig, ...] = ()
 
 
@@ -655,6 +659,7 @@ _SECTION_TYPES: dict[str, type] = {
     "physics": PhysicsConfig,
     "estimation": EstimationConfig,
     "prior": PriorConfig,
+    "metrics": MetricsConfig,
 }
 
 
