@@ -82,6 +82,7 @@ from jet_mj.bench_goals import GOALS, lookup
 from jet_mj.environment import environment_difference, numerical_environment
 from jet_mj.metrics import (  # numpy only: MuJoCo is not loaded yet
     PATH_HEALTH_METRICS,
+    TRACKING_METRICS,
     WALL_STAGES,
     metrics_digest,
     wall_breakdown,
@@ -113,30 +114,40 @@ class ReferenceDigest:
     Attributes
     ----------
     duration_s : the episode's duration, s (paper-multi, seed 0).
-    digest : the metrics digest over the reference code's metrics.
+    digest : the metrics digest over the metrics without the path-health counters.
     environment : :func:`jet_mj.environment.numerical_environment` where it was made.
+    reference_code_digest : the digest the reference code wrote for the same episode,
+        over its own metrics (:func:`reference_code_digest` of the metrics).
     """
 
     duration_s: float
     digest: str
     environment: Mapping[str, str]
+    reference_code_digest: str | None = None
 
 
 # The rule "no optimisation may alter results": metrics digests of the bench's paper-multi
-# episode (seed 0) from the code before any speed change (the parent of the commit that
-# compiles the path functions; `git log -S` on a digest finds it), run with
-# `jet-mj run paper-multi --duration D`. Every episode the bench runs is checked against
-# the entry of its duration and environment (episode.results_unchanged), over the metrics
-# that code wrote: the path-health counters are left out (PATH_HEALTH_METRICS). A digest
-# repeats only on its own numerical environment (jet_mj.environment): where none is
-# recorded, the bench reports the difference instead of a result. Add an entry by running
-# that code on the new environment; change one only with a change meant to alter results.
+# episode (seed 0), run with `jet-mj run paper-multi --duration D` and REFERENCE_OVERRIDES,
+# over the metrics without the path-health counters (PATH_HEALTH_METRICS). The episodes
+# are those of the code before any speed change (the parent of the commit that compiles
+# the path functions): reference_code_digest is the digest that code wrote, over its own
+# metrics, and `git log -S` on it finds that code. The tracking metrics
+# (jet_mj.metrics.TRACKING_METRICS) score the truth against the tracks and change no step
+# of an episode; `digest` covers them too, and the same episode gives both digests
+# (tests/test_bench.py). Every episode the bench runs is checked against the entry of its
+# duration and environment (episode.results_unchanged). A digest repeats only on its own
+# numerical environment (jet_mj.environment): where none is recorded, the bench reports
+# the difference instead of a result. Add an entry by running the reference code on the
+# new environment, then this code, whose reference_code_digest() must repeat it; change
+# one only with a change meant to alter results.
 _LOCKED_AVX2 = {"mujoco": "4.0.1", "numpy": "2.4.6", "scipy": "1.17.1", "casadi": "3.8.2",
                 "blas_core": "Haswell", "machine": "x86_64"}
 REFERENCE_DIGESTS: tuple[ReferenceDigest, ...] = (
-    ReferenceDigest(1.0, "a605cb37eb80fe74", _LOCKED_AVX2),
-    ReferenceDigest(60.0, "c37f23fe0817622c", _LOCKED_AVX2),
+    ReferenceDigest(1.0, "1b5044503757352c", _LOCKED_AVX2, "a605cb37eb80fe74"),
+    ReferenceDigest(60.0, "bb3b7a5439084cd7", _LOCKED_AVX2, "c37f23fe0817622c"),
 )
+# What the reference code reported as 0.0 where there is no track (the metrics say null).
+_NULL_WITHOUT_TRACKS = ("tracking_rmse_m", "cov_norm_mean_m2", "cov_norm_p95_m2")
 # The configuration of the reference code: the paper's unbounded tracks, which the
 # wall-aware default (estimation.track_walls) changes on purpose.
 REFERENCE_OVERRIDES: tuple[str, ...] = ("estimation.track_walls=false",)
@@ -257,6 +268,20 @@ def drake_status() -> tuple[bool, str | None]:
     except Exception as exc:  # noqa: BLE001
         return False, f"SnoptSolver failed: {type(exc).__name__}: {exc}"
     return True, None
+
+
+def reference_code_digest(values: Mapping[str, Any]) -> str:
+    """The digest the reference code would write for an episode with these metrics.
+
+    Its metrics had no tracking metrics (:data:`jet_mj.metrics.TRACKING_METRICS`) nor
+    path-health counters, and reported ``tracking_rmse_m`` and ``cov_norm_*`` as 0.0
+    where there was no track; this is :func:`jet_mj.metrics.metrics_digest` of
+    ``values`` put that way. Equal to a :class:`ReferenceDigest`'s
+    ``reference_code_digest``: the episode is the reference code's, step for step.
+    """
+    old = {k: (0.0 if k in _NULL_WITHOUT_TRACKS and v is None else v)
+           for k, v in values.items() if k not in TRACKING_METRICS}
+    return metrics_digest(old, without=PATH_HEALTH_METRICS)
 
 
 def reference_digest(duration_s: float,

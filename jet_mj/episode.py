@@ -46,6 +46,7 @@ from jet_mj.scenario import Scenario, resolve
 from jet_mj.sensing.camera import Camera, Detection
 from jet_mj.sensing.detector import DetectionModel
 from jet_mj.targets import TargetDriver
+from jet_mj.tracking_metrics import TrackingStep
 from jet_mj.world import World
 
 # Append new streams at the end: each stream is a child of the root seed by position.
@@ -84,8 +85,8 @@ def _track_infos(belief: TeamBelief) -> tuple[TrackInfo, ...]:
 
 
 def _snapshot(world: World, belief: TeamBelief, plan: Plan | None, detections: list,
-              tracking_error_m: np.ndarray, active_faults: tuple[str, ...] = ()
-              ) -> StepSnapshot:
+              tracking_error_m: np.ndarray, active_faults: tuple[str, ...] = (),
+              tracking: TrackingStep | None = None) -> StepSnapshot:
     """The recorders' view of this planning step (``plan`` None: before the first one)."""
     est = belief.robot_poses()
     records = []
@@ -104,7 +105,7 @@ def _snapshot(world: World, belief: TeamBelief, plan: Plan | None, detections: l
         expected_untracked=belief.expected_untracked, references=plan.references,
         roles=plan.roles, nbv_goals=plan.nbv_goals, assignment=dict(plan.assignment),
         detections=tuple(records), tracking_error_m=np.asarray(tracking_error_m),
-        stats=dict(plan.stats), active_faults=tuple(active_faults))
+        stats=dict(plan.stats), active_faults=tuple(active_faults), tracking=tracking)
 
 
 def initial_estimates(scenario: Scenario, true_poses: np.ndarray,
@@ -342,7 +343,8 @@ class Episode:
         n, m = world.n_robots, world.n_targets
         self._acc = EpisodeMetrics(n_robots=n, n_targets=m, dt_s=dt,
                                    horizon_s=scenario.planner.horizon_s,
-                                   initially_tracked=scenario.targets.initially_tracked)
+                                   initially_tracked=scenario.targets.initially_tracked,
+                                   tracking=scenario.metrics)
         for track in self._belief.tracks.confirmed_tracks:
             self._acc.confirmed(0.0, track.id, track.position_mean(), world.target_positions())
         self._logs = _Logs(self._n_steps, n, m)
@@ -457,7 +459,7 @@ class Episode:
         acc.tracks([t.id for t in confirmed],
                    np.array([t.position_mean() for t in confirmed]).reshape(-1, 2),
                    np.array([t.position_cov() for t in confirmed]).reshape(-1, 2, 2),
-                   self._truth_xy)
+                   self._truth_xy, self._faults.targets_present)
         err_pose = belief.robot_poses() - self._world.robot_poses()
         err_pose[:, 2] = (err_pose[:, 2] + np.pi) % (2 * np.pi) - np.pi
         acc.localization(err_pose, belief.robot_covs())
@@ -508,7 +510,7 @@ class Episode:
         self._logs.write(self._k, self._world, self._belief, ref_states[:, :2])
         tic = time.perf_counter()
         snapshot = _snapshot(self._world, self._belief, self._plan, detections, err,
-                             self._faults.labels)
+                             self._faults.labels, self._acc.last_tracking)
         for rec in self.recorders:
             rec.log_step(snapshot)
         for observe in self.observers:

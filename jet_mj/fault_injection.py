@@ -74,6 +74,12 @@ class FaultInjector:
         """(n,) bool, the robots that looked this step; None: all of them."""
         return None
 
+    @property
+    def targets_present(self) -> np.ndarray | None:
+        """(m,) bool, the OIs in the arena this step (the truth the tracking metrics
+        score); None: all of them."""
+        return None
+
     def fixes(self, fixes_xy_m: np.ndarray, t_s: float
               ) -> tuple[np.ndarray, np.ndarray | None]:
         """The due position fixes (n, 2) and which arrived (None: all)."""
@@ -190,6 +196,11 @@ class ScheduledFaults(FaultInjector):
     def sensing_mask(self) -> np.ndarray | None:
         """(n,) bool, False where a robot's camera is out."""
         return self.active.sensing
+
+    @property
+    def targets_present(self) -> np.ndarray | None:
+        """(m,) bool, False for the extra OIs parked outside the arena."""
+        return self.active.present
 
     def fixes(self, fixes_xy_m: np.ndarray, t_s: float
               ) -> tuple[np.ndarray, np.ndarray | None]:

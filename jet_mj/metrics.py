@@ -19,6 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from jet_mj.tracking_metrics import MetricsConfig, TrackingScore, TrackingStep
+
 SCHEMA_VERSION = 1
 
 # A confirmed track is credited to the nearest true OI within this distance.
@@ -46,6 +48,47 @@ _WALL_STAGE_TEXT = {
     "recorders": "the recorders (Rerun, video)",
     "other": "the rest: OI motion, faults, metrics bookkeeping and logs",
 }
+
+# The field's tracking metrics (jet_mj.tracking_metrics): c, p, alpha and D are the
+# scenario's [metrics] section; every per-step value is taken at each planning step.
+_GOSPA_PART = ("in m^p (m^2 at the default p = 2): the localisation, missed and false "
+               "parts sum to GOSPA^p")
+_TRACKING_METRICS: tuple[Metric, ...] = (
+    Metric(name="gospa_mean_m", unit="m",
+           description="mean over the planning steps of GOSPA (cut-off metrics.gospa_c_m, "
+                       "order metrics.gospa_p, metrics.gospa_alpha) between the true OIs "
+                       "present and the confirmed tracks' positions"),
+    Metric(name="gospa_final_m", unit="m", description="GOSPA at the last planning step"),
+    *(Metric(name=f"gospa_{part}_{when}", unit="m^p",
+             description=f"{'mean over the steps' if when == 'mean' else 'last step'} of "
+                         f"GOSPA's {what} part, {_GOSPA_PART}")
+      for part, what in (("localisation", "localisation (sum of d^p over the assigned "
+                                          "pairs closer than c)"),
+                         ("missed", "missed-OI (c^p / alpha per missed OI)"),
+                         ("false", "false-track (c^p / alpha per false track)"))
+      for when in ("mean", "final")),
+    Metric(name="ospa_mean_m", unit="m",
+           description="mean over the planning steps of OSPA (cut-off metrics.ospa_c_m, "
+                       "order metrics.ospa_p)"),
+    Metric(name="siap_completeness", unit="",
+           description="SIAP completeness: OI-steps with an associated track / OI-steps "
+                       "(association within metrics.siap_association_m; null without OIs)"),
+    Metric(name="siap_ambiguity", unit="",
+           description="SIAP ambiguity: associated track-steps / associated OI-steps, 1 "
+                       "without duplicate tracks (null if no OI was ever associated)"),
+    Metric(name="siap_spuriousness", unit="",
+           description="SIAP spuriousness: track-steps associated with no OI / track-steps "
+                       "(null without a confirmed track)"),
+    Metric(name="siap_positional_accuracy_m", unit="m",
+           description="SIAP positional accuracy: mean distance between associated tracks "
+                       "and their OIs over the associated track-steps (null without one)"),
+    Metric(name="id_switches", unit="count",
+           description="per true OI, the steps at which its associated track id differs "
+                       "from the one at its last associated step"),
+    Metric(name="fragmentations", unit="count",
+           description="per true OI, the associated -> unassociated -> associated "
+                       "interruptions of its association"),
+)
 
 METRICS: tuple[Metric, ...] = (
     Metric(name="schema_version", unit="", description="version of this metric schema"),
@@ -90,11 +133,15 @@ METRICS: tuple[Metric, ...] = (
                        "the end"),
     Metric(name="cov_norm_mean_m2", unit="m^2",
            description="mean spectral norm of confirmed tracks' position covariance, sampled "
-                       "every dt"),
-    Metric(name="cov_norm_p95_m2", unit="m^2", description="95th percentile of the same"),
+                       "every dt (null without a confirmed track)"),
+    Metric(name="cov_norm_p95_m2", unit="m^2",
+           description="95th percentile of the same (null without a confirmed track)"),
     Metric(name="tracking_rmse_m", unit="m",
-           description="RMS distance between confirmed tracks' position estimates and their "
-                       "matched true OIs, sampled every dt"),
+           description="RMS distance between confirmed tracks' position estimates and the "
+                       "true OIs they were credited to at confirmation, sampled every dt "
+                       "(null without a credited track); missed OIs and false tracks do "
+                       "not enter it: gospa_mean_m counts them"),
+    *_TRACKING_METRICS,
     Metric(name="horizon_checks", unit="count",
            description="(horizon end, assigned track) pairs: at every t = kT (k >= 1), each "
                        "track that had an assigned robot at t - dt"),
@@ -214,8 +261,11 @@ DIGEST_KEY = "digest"
 #: (``jet_mj.bench.REFERENCE_DIGESTS``) are taken over the metrics without them.
 PATH_HEALTH_METRICS = ("path_goal_retargets", "path_keepout_dropped", "path_limits_dropped")
 # Metrics added after files were first written: a metrics.json may lack them.
+#: The field's tracking metrics (jet_mj.tracking_metrics), which the bench's reference
+#: digests cover as well (see jet_mj.bench.REFERENCE_DIGESTS).
+TRACKING_METRICS = tuple(m.name for m in _TRACKING_METRICS)
 _ADDED_LATER = frozenset({DIGEST_KEY, *(f"wall_{k}_s" for k in WALL_STAGES),
-                          *PATH_HEALTH_METRICS})
+                          *PATH_HEALTH_METRICS, *TRACKING_METRICS})
 
 
 def deterministic_part(values: dict[str, Any]) -> dict[str, Any]:
@@ -260,10 +310,11 @@ def load_metrics(path: str | os.PathLike[str]) -> dict[str, Any]:
     Raises :class:`MetricsFileError` for a missing or unreadable file, a file
     that is empty, truncated or not JSON (with the line and column where
     parsing stopped), NaN or infinity, anything but an object, another
-    ``schema_version``, undefined or missing names (only ``digest`` and the
-    ``wall_<stage>_s`` timings may be absent, in files written before they
-    existed), and a stored ``digest`` that
-    does not match the contents (the file was edited or corrupted).
+    ``schema_version``, undefined or missing names (only ``digest``, the
+    ``wall_<stage>_s`` timings, the path-health counters and the tracking
+    metrics of :data:`TRACKING_METRICS` may be absent, in files written before
+    they existed), and a stored ``digest`` that does not match the contents
+    (the file was edited or corrupted).
     """
     p = Path(path)
     try:
@@ -329,10 +380,11 @@ class EpisodeMetrics:
     dt_s : planning period, s.
     horizon_s : the horizon ``T`` on which horizon checks are made, s.
     initially_tracked : OIs start tracked (discovered at 0).
+    tracking : the parameters of the tracking metrics (the scenario's ``[metrics]``).
     """
 
     def __init__(self, *, n_robots: int, n_targets: int, dt_s: float, horizon_s: float,
-                 initially_tracked: bool) -> None:
+                 initially_tracked: bool, tracking: MetricsConfig | None = None) -> None:
         self.n, self.m, self.dt = n_robots, n_targets, dt_s
         self.horizon_steps = max(int(round(horizon_s / dt_s)), 1)
         self._ctrl_sq, self._ctrl_max, self._ctrl_n = 0.0, 0.0, 0
@@ -342,6 +394,9 @@ class EpisodeMetrics:
         self.track_truth: dict[int, int] = {}
         self._cov_norms: list[float] = []
         self._trk_sq, self._trk_n = 0.0, 0
+        self._tracking = TrackingScore(n_targets, tracking)
+        #: The tracking metrics of the last :meth:`tracks` step (None before it).
+        self.last_tracking: TrackingStep | None = None
         self._tracked_s = 0.0
         self._tracked_now: set[int] = set()
         self.horizon_hits, self.horizon_checks = 0, 0
@@ -410,8 +465,12 @@ class EpisodeMetrics:
         self._unassigned_s += sum(1 for tid in track_ids if tid not in served) * self.dt
 
     def tracks(self, track_ids: list[int], position_means: np.ndarray,
-               position_covs: np.ndarray, true_positions: np.ndarray) -> None:
-        """The confirmed tracks at one planning step."""
+               position_covs: np.ndarray, true_positions: np.ndarray,
+               present: np.ndarray | None = None) -> None:
+        """The confirmed tracks at one planning step; ``present`` (m,) marks the OIs in the
+        arena (None: all), the truth the tracking metrics compare with."""
+        self.last_tracking = self._tracking.step(true_positions, track_ids, position_means,
+                                                 present)
         self._tracked_s += len(track_ids) * self.dt
         self._tracked_now = set()
         for tid, mu, cov in zip(track_ids, position_means, position_covs, strict=True):
@@ -493,9 +552,11 @@ class EpisodeMetrics:
             "discovery_time_s": list(self.discovery),
             "all_discovered_time_s": max(found) if self.m and len(found) == self.m else None,
             "tracked_at_end": [j in self._tracked_now for j in range(self.m)],
-            "cov_norm_mean_m2": float(np.mean(self._cov_norms)) if self._cov_norms else 0.0,
-            "cov_norm_p95_m2": _percentile(self._cov_norms, 95),
-            "tracking_rmse_m": math.sqrt(self._trk_sq / self._trk_n) if self._trk_n else 0.0,
+            # null, not 0.0, without a track: no value, not a perfect one.
+            "cov_norm_mean_m2": float(np.mean(self._cov_norms)) if self._cov_norms else None,
+            "cov_norm_p95_m2": _percentile(self._cov_norms, 95) if self._cov_norms else None,
+            "tracking_rmse_m": math.sqrt(self._trk_sq / self._trk_n) if self._trk_n else None,
+            **self._tracking.metrics(),
             "horizon_checks": self.horizon_checks,
             "horizon_detect_rate": (self.horizon_hits / self.horizon_checks
                                     if self.horizon_checks else None),

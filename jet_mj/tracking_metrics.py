@@ -88,7 +88,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from jet_mj.scenario_limits import check_number, check_positive
 
@@ -143,6 +142,8 @@ def _assign(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if cost.size == 0:
         empty = np.zeros(0, dtype=np.int64)
         return empty, empty
+    from scipy.optimize import linear_sum_assignment  # not at import: the CLI starts lean
+
     rows, cols = linear_sum_assignment(cost)
     return rows.astype(np.int64), cols.astype(np.int64)
 
@@ -265,6 +266,7 @@ class TrackingStep:
     ----------
     gospa_m, gospa_localisation, gospa_missed, gospa_false : GOSPA (m) and its parts (m^p).
     ospa_m : OSPA, m.
+    oi_present : (m,) per OI of the episode, whether it was present (scored).
     oi_track : (m,) per OI of the episode, the id of its associated (primary) track, or
         :data:`NO_TRACK` (also for an OI not present).
     track_oi : (k,) per confirmed track, the OI it is associated with, or :data:`NO_TRACK`.
@@ -275,6 +277,7 @@ class TrackingStep:
     gospa_missed: float
     gospa_false: float
     ospa_m: float
+    oi_present: np.ndarray
     oi_track: np.ndarray
     track_oi: np.ndarray
 
@@ -314,7 +317,7 @@ def score_step(truth_xy: np.ndarray, track_ids: np.ndarray | list[int], track_xy
                         dtype=np.int64)
     step = TrackingStep(gospa_m=g.distance_m, gospa_localisation=g.localisation,
                         gospa_missed=g.missed, gospa_false=g.false, ospa_m=o,
-                        oi_track=oi_track, track_oi=track_oi)
+                        oi_present=mask.copy(), oi_track=oi_track, track_oi=track_oi)
     return step, assoc
 
 
@@ -372,12 +375,12 @@ class TrackingScore:
              track_xy: np.ndarray, present: np.ndarray | None = None) -> TrackingStep:
         """Score one planning step (arguments as for :func:`score_step`)."""
         record, assoc = score_step(truth_xy, track_ids, track_xy, self.config, present)
-        mask = np.ones(self.m, dtype=bool) if present is None else np.asarray(present, bool)
+        mask = record.oi_present
         self._gospa.append((record.gospa_m, record.gospa_localisation, record.gospa_missed,
                             record.gospa_false))
         self._ospa.append(record.ospa_m)
         self._oi_track.append(record.oi_track)
-        self._present.append(mask.copy())
+        self._present.append(mask)
         associated = assoc.track_oi != NO_TRACK
         self._j += int(np.count_nonzero(mask))
         self._jt += int(np.count_nonzero(assoc.oi_track != NO_TRACK))

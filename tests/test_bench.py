@@ -207,3 +207,27 @@ def test_a_reference_digest_from_another_environment_is_reported_as_such() -> No
     assert reference_digest(1.0, other_cpu)[1] == (
         f"made on blas_core {made.environment['blas_core']}, running blas_core SkylakeX")
     assert reference_digest(7.0, made.environment) == (None, None)
+
+
+def test_the_reference_episode_is_the_reference_codes() -> None:
+    # The 1 s reference episode, run as the bench runs it: its digest is the reference,
+    # and over the reference code's own metrics (no tracking metrics, 0.0 for the track
+    # figures of a run without tracks) it is the digest that code wrote.
+    from jet_mj.bench import (
+        REFERENCE_DIGESTS,
+        REFERENCE_OVERRIDES,
+        reference_code_digest,
+        reference_digest,
+    )
+    from jet_mj.episode import run_episode, spawn_rngs
+    from jet_mj.metrics import PATH_HEALTH_METRICS, metrics_digest
+    from jet_mj.scenario import load_scenario, resolve
+
+    reference, difference = reference_digest(1.0)
+    if reference is None:
+        pytest.skip(f"no reference digest for this numerical environment: {difference}")
+    entry = next(r for r in REFERENCE_DIGESTS if r.digest == reference)
+    s = load_scenario("paper-multi", ["duration_s=1.0", *REFERENCE_OVERRIDES])
+    metrics = run_episode(resolve(s, spawn_rngs(s.seed)["scenario"])).metrics
+    assert metrics_digest(metrics, without=PATH_HEALTH_METRICS) == reference
+    assert reference_code_digest(metrics) == entry.reference_code_digest

@@ -16,6 +16,7 @@ import numpy as np
 from controllers import Reference
 from jet_mj.belief.track_info import TrackInfo
 from jet_mj.gaussians import GaussianMixture
+from jet_mj.tracking_metrics import TrackingStep
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -58,6 +59,8 @@ class StepSnapshot:
     tracking_error_m : (n,) distance of each robot from its reference, m.
     stats : planner statistics (timings in ms, solver statuses, ...).
     active_faults : one label per fault active at this step (``[[faults]]``).
+    tracking : the step's tracking metrics (GOSPA, OSPA, the track-to-OI association)
+        as the episode's metrics computed them; None where no episode scored the step.
     """
 
     t_s: float
@@ -77,6 +80,7 @@ class StepSnapshot:
     tracking_error_m: np.ndarray
     stats: dict[str, Any] = field(default_factory=dict)
     active_faults: tuple[str, ...] = ()
+    tracking: TrackingStep | None = None
 
 
 class Recorder(Protocol):

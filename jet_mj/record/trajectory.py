@@ -29,8 +29,12 @@ from jet_mj.record import (
 from jet_mj.record.snapshot import StepSnapshot
 from jet_mj.scenario import Scenario
 from jet_mj.sensing.detector import DetectionModel
+from jet_mj.tracking_metrics import score_step
 
 TRAJECTORY_VERSION = 1
+# The tracking series (jet_mj.tracking_metrics): a file written before them lacks them.
+_STEP_SERIES = ("gospa_m", "gospa_localisation", "gospa_missed", "gospa_false", "ospa_m")
+_ADDED_LATER = frozenset({*_STEP_SERIES, "oi_present", "oi_track", "track_oi"})
 
 
 class TrajectoryError(ValueError):
@@ -66,6 +70,15 @@ class Trajectory:
     heat : (H, ny, nx) untracked-OI density, m^-2, row 0 at ``ymin``.
     heat_extent : (xmin, xmax, ymin, ymax) the heat maps cover, m.
     stats_keys : (S,) numeric planner statistics; ``stats`` (K, S), NaN when missing.
+    gospa_m, gospa_localisation, gospa_missed, gospa_false : (K,) GOSPA per step, m, and
+        its parts, m^p (:mod:`jet_mj.tracking_metrics`).
+    ospa_m : (K,) OSPA per step, m.
+    oi_present : (K, m) the OIs in the arena at each step (the truth the metrics score).
+    oi_track : (K, m) the id of each OI's associated track, -1 for none.
+    track_oi : (N,) per (step, track) row, the OI the track is associated with, -1 for
+        a spurious track.
+
+    The tracking series are None in a file written before they existed.
     """
 
     scenario_name: str
@@ -102,6 +115,14 @@ class Trajectory:
     heat_extent: np.ndarray
     stats_keys: np.ndarray
     stats: np.ndarray
+    gospa_m: np.ndarray | None = None
+    gospa_localisation: np.ndarray | None = None
+    gospa_missed: np.ndarray | None = None
+    gospa_false: np.ndarray | None = None
+    ospa_m: np.ndarray | None = None
+    oi_present: np.ndarray | None = None
+    oi_track: np.ndarray | None = None
+    track_oi: np.ndarray | None = None
 
     @property
     def n_steps(self) -> int:
@@ -168,6 +189,7 @@ class TrajectoryRecorder:
         self._rows: dict[str, list[Any]] = {}
         self._tracks: list[tuple[int, int, np.ndarray, np.ndarray]] = []
         self._dets: list[tuple[int, int, int, np.ndarray]] = []
+        self._track_oi: list[int] = []
         self._heat: list[np.ndarray] = []
         self._heat_t: list[float] = []
         self._stats: list[dict[str, float]] = []
@@ -206,6 +228,7 @@ class TrajectoryRecorder:
         self._add("components_total", s.untracked.n_components)
         for tr in s.tracks:
             self._tracks.append((k, tr.id, np.asarray(tr.mean, float), np.asarray(tr.cov, float)))
+        self._add_tracking(s)
         for d in s.detections:
             self._dets.append((k, d.robot, d.source, np.asarray(d.xy_m, float)))
         self._stats.append(_numeric_stats(s.stats))
@@ -215,6 +238,22 @@ class TrajectoryRecorder:
             self._heat_t.append(float(s.t_s))
         self._k += 1
         self.log_time_s += time.perf_counter() - t0
+
+    def _add_tracking(self, s: StepSnapshot) -> None:
+        """The step's tracking metrics: the episode's, or scored here from the snapshot
+        (all OIs present) when no episode scored it."""
+        truth = np.asarray(s.target_states_true, dtype=float).reshape(-1, 4)[:, :2]
+        tracking = s.tracking
+        if tracking is None:
+            tracking, _ = score_step(truth, [tr.id for tr in s.tracks],
+                                     np.array([np.asarray(tr.mean)[:2] for tr in s.tracks],
+                                              dtype=float).reshape(-1, 2),
+                                     self._scenario.metrics)
+        for name in _STEP_SERIES:
+            self._add(name, float(getattr(tracking, name)))
+        self._add("oi_present", np.asarray(tracking.oi_present, dtype=bool))
+        self._add("oi_track", np.asarray(tracking.oi_track, dtype=np.int64))
+        self._track_oi.extend(int(i) for i in tracking.track_oi)
 
     def on_tick(self, world: Any, t_s: float) -> None:
         """Nothing at the control rate."""
@@ -269,6 +308,10 @@ class TrajectoryRecorder:
             "heat_extent": np.array(grid.extent, dtype=float),
             "stats_keys": np.array(keys, dtype=str),
             "stats": stats,
+            **{name: stack(name, ()) for name in _STEP_SERIES},
+            "oi_present": stack("oi_present", (m,), bool),
+            "oi_track": stack("oi_track", (m,), np.int64),
+            "track_oi": np.array(self._track_oi, dtype=np.int64),
         }
         return out
 
@@ -310,6 +353,8 @@ def load_trajectory(path: str | os.PathLike[str]) -> Trajectory:
         raise TrajectoryError(f"{p}: trajectory version {version}, expected {TRAJECTORY_VERSION}")
     kwargs: dict[str, Any] = {}
     for f in fields(Trajectory):
+        if f.name not in data and f.name in _ADDED_LATER:
+            continue  # a file written before the field existed: None
         if f.name not in data:
             raise TrajectoryError(f"{p}: field {f.name!r} missing")
         v = data[f.name]
@@ -324,7 +369,14 @@ def load_trajectory(path: str | os.PathLike[str]) -> Trajectory:
     k, n = traj.n_steps, traj.robot_pose_true.shape[1] if traj.robot_pose_true.ndim == 3 else -1
     checks = {"robot_pose_est": (k, n, 3), "robot_cov": (k, n, 3, 3), "roles": (k, n),
               "assignment": (k, n), "nbv_goals": (k, n, 2), "tracking_error_m": (k, n)}
+    if any(getattr(traj, name) is not None for name in _ADDED_LATER):  # all or none
+        m = traj.target_state.shape[1] if traj.target_state.ndim == 3 else -1
+        checks.update({name: (k,) for name in _STEP_SERIES})
+        checks.update({"oi_present": (k, m), "oi_track": (k, m),
+                       "track_oi": traj.track_id.shape})
     for name, shape in checks.items():
+        if getattr(traj, name) is None:
+            raise TrajectoryError(f"{p}: field {name!r} missing")
         if getattr(traj, name).shape != shape:
             raise TrajectoryError(f"{p}: field {name!r} has shape {getattr(traj, name).shape}, "
                                   f"expected {shape}")
