@@ -30,7 +30,12 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from jet_mj.experiments.comparison import COLUMNS, comparison_rows
+from jet_mj.experiments.comparison import (
+    COLUMNS,
+    comparison_columns,
+    comparison_rows,
+    intervals_note,
+)
 
 BLOCK_RE = re.compile(r"(<!-- jet-mj report (?P<args>[^>]*?) -->\n)(?P<body>.*?)"
                       r"(<!-- end jet-mj report -->)", re.DOTALL)
@@ -104,13 +109,13 @@ def render_montecarlo(doc: Mapping[str, Any], *, headline: bool = False) -> str:
     Markdown: a title line, the table and the provenance line.
     """
     rows = comparison_rows(doc)
-    head: Sequence[str] = COLUMNS
+    head: Sequence[str] = comparison_columns(doc)
     if headline:
         head = [COLUMNS[i] for i in HEADLINE_COLUMNS]
         rows = [[r[i] for i in HEADLINE_COLUMNS] for r in rows]
     title = (f"`{doc['scenario']}`, root seed {doc['root_seed']}, "
-             f"{doc['runs_per_planner']} runs per planner. Intervals are 95 % (Wilson for "
-             "proportions, bootstrap for the mean loss rate and the median).")
+             f"{doc['runs_per_planner']} runs per planner. "
+             f"{intervals_note(doc, median=True, gospa=not headline)}.")
     return "\n".join([title, "", *_table(head, rows), "", provenance_line(doc)]) + "\n"
 
 

@@ -37,9 +37,12 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from jet_mj.atomic_io import write_json_atomic
 from jet_mj.experiments.montecarlo import (
     MAX_RUNS,
+    bootstrap_mean_interval,
     hybrid_split,
     run_montecarlo,
     wilson_interval,
@@ -130,7 +133,19 @@ def _level_row(level: float, planner: str, rows: list[dict[str, Any]]) -> dict[s
                                      if m["constraint_slack_min"] is not None), default=None),
         "hybrid_fallbacks": sum(int(m["hybrid_fallbacks"]) for m in ok),
         **_split_row(ok, n_hits, n_checks),
+        **_gospa_row(ok),
     }
+
+
+def _gospa_row(ok: list[dict[str, Any]]) -> dict[str, Any]:
+    """The level's mean over the runs of each run's ``gospa_mean_m``, m, with its 95 %
+    bootstrap interval (the sweep summary's); empty when a run predates the tracking
+    metrics."""
+    if not ok or any(m.get("gospa_mean_m") is None for m in ok):
+        return {}
+    values = [float(m["gospa_mean_m"]) for m in ok]
+    lo, hi = bootstrap_mean_interval(values, np.random.default_rng(2))
+    return {"gospa_mean_m": float(np.mean(values)), "gospa_mean_m_ci95": [lo, hi]}
 
 
 def _split_row(ok: list[dict[str, Any]], n_hits: int, n_checks: int) -> dict[str, Any]:
@@ -299,14 +314,19 @@ def _rate_cell(row: dict[str, Any], kind: str) -> str:
 
 
 def format_table(report: dict[str, Any]) -> str:
-    """The calibration as a markdown table."""
+    """The calibration as a markdown table (the hybrid split and the mean GOSPA as columns
+    where every level has them)."""
     split = all(r.get("constrained_checks") is not None for r in report["levels"])
+    gospa = all(r.get("gospa_mean_m") is not None for r in report["levels"])
     head = ("| nominal 1 - alpha | empirical (pooled) | 95 % Wilson | run-clustered 95 % | "
             "checks | runs |")
     rule = "|---|---|---|---|---|---|"
     if split:
         head += " constrained pairs: empirical [Wilson] (checks) | hybrid pursuits: rate (checks) |"
         rule += "---|---|"
+    if gospa:
+        head += " mean GOSPA (m) [95 % bootstrap] |"
+        rule += "---|"
     lines = [head, rule]
     for r in report["levels"]:
         emp = "n/a" if r["empirical"] is None else f"{r['empirical']:.3f}"
@@ -318,5 +338,8 @@ def format_table(report: dict[str, Any]) -> str:
                 f"{r['runs']} ({r['errors']} errors) |")
         if split:
             line += f" {_rate_cell(r, 'constrained')} | {_rate_cell(r, 'hybrid')} |"
+        if gospa:
+            lo, hi = r["gospa_mean_m_ci95"]
+            line += f" {r['gospa_mean_m']:.2f} [{lo:.2f}, {hi:.2f}] |"
         lines.append(line)
     return "\n".join(lines)

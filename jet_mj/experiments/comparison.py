@@ -6,8 +6,10 @@ recomputed, only formatted. :func:`jet_mj.experiments.montecarlo.run_montecarlo`
 rewrites them (atomically) every time it writes ``summary.json``, resumes included.
 
 The table formats numbers as ``jet-mj report`` does (:mod:`jet_mj.report`): rates
-with 3 decimals (the loss rate with 2), fractions as percentages, intervals 95 %
-(Wilson for proportions, bootstrap for the mean loss rate).
+with 3 decimals (the loss rate and GOSPA with 2), fractions as percentages, intervals
+95 % (Wilson for proportions, bootstrap for the mean loss rate and the mean GOSPA).
+The GOSPA column (the mean over the runs of each run's ``gospa_mean_m``, m) is left out
+for a summary that has no GOSPA (written before the tracking metrics).
 """
 
 from __future__ import annotations
@@ -25,9 +27,10 @@ if TYPE_CHECKING:  # pragma: no cover - typing only
 COMPARISON_MD = "comparison.md"
 COMPARISON_PNG = "comparison.png"
 NOT_REACHED = "not reached"
+GOSPA_COLUMN = "mean GOSPA (m)"
 COLUMNS = ("planner", "runs (ok / errors)", "horizon detect rate", "all OIs tracked at end",
            "median time to find all (share that found all)",
-           "track losses per tracked-OI minute", "solver failures")
+           "track losses per tracked-OI minute", GOSPA_COLUMN, "solver failures")
 
 
 def _num(v: Any) -> float | None:
@@ -94,6 +97,25 @@ def _loss_cell(row: Mapping[str, Any]) -> str:
     return f"{mean:.2f}{bounds}"
 
 
+def _gospa_cell(row: Mapping[str, Any]) -> str:
+    mean = _num(row.get("gospa_mean_m_mean"))
+    if mean is None:
+        return "n/a"
+    ci = _interval(row.get("gospa_mean_m_ci95"))
+    bounds = f" [{ci[0]:.2f}, {ci[1]:.2f}]" if ci else ""
+    return f"{mean:.2f}{bounds}"
+
+
+def has_gospa(summary: Mapping[str, Any]) -> bool:
+    """Whether the summary's planners carry GOSPA (a summary of the tracking metrics)."""
+    return any("gospa_mean_m_mean" in row for row in summary["planners"].values())
+
+
+def comparison_columns(summary: Mapping[str, Any]) -> tuple[str, ...]:
+    """The table's columns for ``summary``: :data:`COLUMNS`, GOSPA's only if it has GOSPA."""
+    return COLUMNS if has_gospa(summary) else tuple(c for c in COLUMNS if c != GOSPA_COLUMN)
+
+
 def _solver_cell(row: Mapping[str, Any]) -> str:
     frac = _num(row.get("solver_failure_fraction"))
     solves = int(row.get("solver_solves") or 0)
@@ -103,15 +125,29 @@ def _solver_cell(row: Mapping[str, Any]) -> str:
 
 
 def comparison_rows(summary: Mapping[str, Any]) -> list[list[str]]:
-    """One list of formatted cells per planner (``COLUMNS``), in the summary's order."""
+    """One list of formatted cells per planner (:func:`comparison_columns`), in the
+    summary's order."""
+    gospa = has_gospa(summary)
     rows = []
     for planner, row in summary["planners"].items():
         runs, errors = int(row["runs"]), int(row["errors"])
         rows.append([f"`{planner}`", f"{runs - errors} / {errors}", _rate_cell(row),
                      _fraction_cell(row.get("all_tracked_at_end_fraction"),
                                     row.get("all_tracked_at_end_ci95")),
-                     _discovery_cell(row), _loss_cell(row), _solver_cell(row)])
+                     _discovery_cell(row), _loss_cell(row),
+                     *([_gospa_cell(row)] if gospa else []), _solver_cell(row)])
     return rows
+
+
+def intervals_note(summary: Mapping[str, Any], *, median: bool = False,
+                   gospa: bool = True) -> str:
+    """What the intervals of the table are (``median``: the median's too; ``gospa``:
+    GOSPA's, if the summary has it)."""
+    gospa = gospa and has_gospa(summary)
+    means = ["the mean loss rate", *(["the mean GOSPA"] if gospa else []),
+             *(["the median"] if median else [])]
+    said = means[0] if len(means) == 1 else ", ".join(means[:-1]) + " and " + means[-1]
+    return f"Intervals are 95 % (Wilson for proportions, bootstrap for {said})"
 
 
 def comparison_markdown(summary: Mapping[str, Any], *, duration_s: float | None = None,
@@ -131,12 +167,13 @@ def comparison_markdown(summary: Mapping[str, Any], *, duration_s: float | None 
     duration = "duration not recorded" if duration_s is None else f"{duration_s:g} s each"
     header = (f"`{summary['scenario']}`, root seed {summary['root_seed']}, "
               f"{summary['runs_per_planner']} runs per planner ({duration}).")
-    note = ("Intervals are 95 % (Wilson for proportions, bootstrap for the mean loss rate); "
+    note = (f"{intervals_note(summary)}; "
             "\"not reached\": the median run did not find every OI.")
     if nominal_detect_rate is not None:
         note += f" The scenario's 1 - alpha is {nominal_detect_rate:g}."
-    lines = [header, "", note, "", "| " + " | ".join(COLUMNS) + " |",
-             "|" + "---|" * len(COLUMNS)]
+    columns = comparison_columns(summary)
+    lines = [header, "", note, "", "| " + " | ".join(columns) + " |",
+             "|" + "---|" * len(columns)]
     lines += ["| " + " | ".join(cells) + " |" for cells in comparison_rows(summary)]
     return "\n".join(lines) + "\n"
 
@@ -157,7 +194,7 @@ def _point(ax: Any, x: int, value: float | None, ci: tuple[float, float] | None,
 
 def plot_comparison(summary: Mapping[str, Any], *,
                     nominal_detect_rate: float | None = None) -> Figure:
-    """Three panels, one point per planner with its 95 % interval.
+    """Three or four panels, one point per planner with its 95 % interval.
 
     Parameters
     ----------
@@ -168,14 +205,16 @@ def plot_comparison(summary: Mapping[str, Any], *,
     Returns
     -------
     The figure: horizon detection rate (Wilson), share of runs with every OI
-    tracked at the end (Wilson), mean track-loss rate (bootstrap).
+    tracked at the end (Wilson), mean track-loss rate (bootstrap), and the mean
+    GOSPA (bootstrap) when the summary has it.
     """
     from jet_mj.record.figures import new_figure
 
     planners = list(summary["planners"])
     rows = list(summary["planners"].values())
-    fig = new_figure(3 * max(2.6, 1.0 + 0.55 * len(planners)), 2.8)
-    axes = fig.subplots(1, 3)
+    panels = 4 if has_gospa(summary) else 3
+    fig = new_figure(panels * max(2.6, 1.0 + 0.55 * len(planners)), 2.8)
+    axes = fig.subplots(1, panels)
     x = list(range(len(planners)))
     for i, row in enumerate(rows):
         colour = f"C{i}"
@@ -185,6 +224,9 @@ def plot_comparison(summary: Mapping[str, Any], *,
                _interval(row.get("all_tracked_at_end_ci95")), colour, scale=100.0)
         _point(axes[2], i, _num(row.get("track_loss_rate_per_min_mean")),
                _interval(row.get("track_loss_rate_per_min_ci95")), colour)
+        if panels == 4:
+            _point(axes[3], i, _num(row.get("gospa_mean_m_mean")),
+                   _interval(row.get("gospa_mean_m_ci95")), colour)
     if nominal_detect_rate is not None:
         axes[0].axhline(nominal_detect_rate, ls="--", color="0.3", lw=1,
                         label=f"1 - alpha = {nominal_detect_rate:g}")
@@ -198,6 +240,10 @@ def plot_comparison(summary: Mapping[str, Any], *,
     axes[2].set_ylim(bottom=0.0)
     axes[2].set_ylabel("track losses per tracked-OI minute (1/min)")
     axes[2].set_title("track-loss rate (mean)", fontsize=9)
+    if panels == 4:
+        axes[3].set_ylim(bottom=0.0)
+        axes[3].set_ylabel("GOSPA, mean over the steps of a run (m)")
+        axes[3].set_title("GOSPA (mean over runs)", fontsize=9)
     for ax in axes:
         ax.set_xlim(-0.6, len(planners) - 0.4)
         ax.set_xticks(x, planners, rotation=20, ha="right", fontsize=8)

@@ -193,7 +193,11 @@ def hybrid_split(ok: list[dict[str, Any]], hits: int, checks: int) -> dict[str, 
 
 
 def summarise(rows: Iterable[dict[str, Any]]) -> dict[str, Any]:
-    """Per planner: pooled rates with Wilson intervals, means with bootstrap intervals."""
+    """Per planner: pooled rates with Wilson intervals, means with bootstrap intervals.
+
+    ``gospa_mean_m_mean`` is the mean over the runs of each run's ``gospa_mean_m``
+    (``gospa_runs`` of them), with its 95 % bootstrap interval ``gospa_mean_m_ci95``.
+    """
     by_planner: dict[str, list[dict[str, Any]]] = {}
     for row in rows:
         by_planner.setdefault(row["planner"], []).append(row)
@@ -211,6 +215,9 @@ def summarise(rows: Iterable[dict[str, Any]]) -> dict[str, Any]:
         fails = sum(m["solver_failures"] for m in ok)
         solves = sum(m["solver_solves"] for m in ok)
         losses = [m["track_loss_rate_per_min"] for m in ok]
+        # Each run's mean GOSPA (a run line written before the tracking metrics has none).
+        gospa = [m["gospa_mean_m"] for m in ok if m.get("gospa_mean_m") is not None]
+        cov = [m["cov_norm_mean_m2"] for m in ok if m["cov_norm_mean_m2"] is not None]
         summary = {
             "runs": len(prs),
             "errors": len(prs) - len(ok),
@@ -235,8 +242,12 @@ def summarise(rows: Iterable[dict[str, Any]]) -> dict[str, Any]:
             "track_losses_total": int(sum(m["track_losses"] for m in ok)),
             "solver_failure_fraction": fails / solves if solves else 0.0,
             "solver_solves": solves,
-            "cov_norm_mean_m2": float(np.mean([m["cov_norm_mean_m2"] for m in ok])) if ok
-            else None,
+            "gospa_mean_m_mean": float(np.mean(gospa)) if gospa else None,
+            "gospa_mean_m_ci95": [_finite(v) for v in bootstrap_mean_interval(
+                gospa, np.random.default_rng(2))],
+            "gospa_runs": len(gospa),
+            # Over the runs with a confirmed track (the others have no value).
+            "cov_norm_mean_m2": float(np.mean(cov)) if cov else None,
             "planner_ms_p50_median": float(np.median([m["planner_ms_p50"] for m in ok])) if ok
             else None,
             "realtime_factor_median": float(np.median([m["realtime_factor"] for m in ok])) if ok

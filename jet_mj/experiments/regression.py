@@ -13,7 +13,8 @@ treated as a fresh sample from the planner's distribution and each statistic
 gets a two-sample test of "same distribution" at a stated level:
 
 * means of per-run values (``track_loss_rate_per_min``, the restricted mean
-  discovery times, ``tracking_rmse_m``): ``|mean_new - mean_golden| <= z * SE``
+  discovery times, ``tracking_rmse_m``, ``gospa_mean_m``):
+  ``|mean_new - mean_golden| <= z * SE``
   with ``SE = s * sqrt(1/n_golden + 1/n_new)``, ``s`` the standard deviation
   of both samples pooled together (ddof 1). Under the null both are one
   sample, and this is the standard deviation of the difference of means under
@@ -28,7 +29,7 @@ gets a two-sample test of "same distribution" at a stated level:
 
 ``z`` is Bonferroni-corrected for a family-wise false-alarm rate of 5 % over
 all comparisons of all golden files: ``z = Phi^-1(1 - 0.05 / (2 K))``
-(``K = 20``: ``z = 3.02``).
+(``K = 24``: ``z = 3.08``).
 
 Discovery times are censored (an OI never found has no time), so the
 compared statistics are *restricted* means: a time is capped at the
@@ -93,7 +94,12 @@ STATISTICS: dict[str, tuple[str, str]] = {
     "all_discovered_time_restricted_s": ("mean", "per run, all_discovered_time_s capped at "
                                                  "the duration (never all found = duration)"),
     "tracking_rmse_m": ("mean", "per run with at least one confirmed track"),
+    "gospa_mean_m": ("mean", "per-run mean GOSPA between the true OIs and the confirmed "
+                             "tracks (missed OIs and false tracks included)"),
 }
+#: Statistics a golden file made before they existed may lack: such a file is read,
+#: and the comparison of the statistic fails until scripts/regen-golden rewrites it.
+ADDED_LATER = frozenset({"gospa_mean_m"})
 
 
 def comparisons_count() -> int:
@@ -127,9 +133,13 @@ def per_run_values(rows: Sequence[dict[str, Any]], duration_s: float) -> dict[st
         "discovery_time_restricted_s": [float(np.mean([capped(t) for t in m["discovery_time_s"]]))
                                         if m["discovery_time_s"] else duration_s for m in ms],
         "all_discovered_time_restricted_s": [capped(m["all_discovered_time_s"]) for m in ms],
-        # A run without a confirmed track reports 0.0: no value, not a perfect one.
-        "tracking_rmse_m": [float(m["tracking_rmse_m"]) if m["tracks_confirmed"] else None
-                            for m in ms],
+        # No value without a credited track: null, or 0.0 with no confirmed track in a
+        # run line written before the null. No value, not a perfect one.
+        "tracking_rmse_m": [float(m["tracking_rmse_m"])
+                            if m["tracks_confirmed"] and m["tracking_rmse_m"] is not None
+                            else None for m in ms],
+        "gospa_mean_m": [None if m.get("gospa_mean_m") is None else float(m["gospa_mean_m"])
+                         for m in ms],
         "wall_time_s": [float(m["wall_time_s"]) for m in ms],  # cost, never compared
     }
 
@@ -146,7 +156,7 @@ def summarise_values(values: dict[str, Any]) -> dict[str, Any]:
             hits, checks = sum(values["horizon_hits"]), sum(values["horizon_checks"])
             out[name] = hits / checks if checks else None
             out["horizon_checks"] = checks
-        else:
+        elif name in values or name not in ADDED_LATER:
             x = _mean_values(values[name])
             out[name] = float(x.mean()) if len(x) else None
             out[f"{name}_sd"] = float(x.std(ddof=1)) if len(x) > 1 else None
@@ -228,6 +238,11 @@ def compare(golden: dict[str, Any], new: dict[str, Any], statistic: str,
     z = bonferroni_z() if z is None else z
     kind, _ = STATISTICS[statistic]
     g, n = golden["per_run"], new
+    if statistic not in g and statistic in ADDED_LATER:
+        return Comparison(statistic=statistic, golden=None, new=None, se=0.0, z=z,
+                          tolerance=0.0, passed=False,
+                          note="(the golden file predates it: regenerate with "
+                               "scripts/regen-golden)")
     if kind == "ratio":
         return compare_ratio(statistic, g["horizon_hits"], g["horizon_checks"],
                              n["horizon_hits"], n["horizon_checks"], z)

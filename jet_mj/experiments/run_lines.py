@@ -53,7 +53,7 @@ _NUMBER, _INT, _OPT_NUMBER, _BOOL_LIST = "a number", "an integer", "a number or 
     "a list of booleans"
 _SUMMARY_FIELDS = {
     "horizon_checks": _INT, "solver_failures": _INT, "solver_solves": _INT,
-    "track_losses": _INT, "track_loss_rate_per_min": _NUMBER, "cov_norm_mean_m2": _NUMBER,
+    "track_losses": _INT, "track_loss_rate_per_min": _NUMBER, "cov_norm_mean_m2": _OPT_NUMBER,
     "planner_ms_p50": _NUMBER, "realtime_factor": _NUMBER,
     "horizon_detect_rate": _OPT_NUMBER, "all_discovered_time_s": _OPT_NUMBER,
     "tracked_at_end": _BOOL_LIST, "constraint_slack_min": _OPT_NUMBER,
@@ -61,7 +61,11 @@ _SUMMARY_FIELDS = {
 }
 _METRIC_UNITS = {m.name: m.unit for m in METRICS}
 # Units of physical quantities that cannot be negative (durations, lengths, rates).
-_NON_NEGATIVE_UNITS = frozenset({"s", "m", "ms", "m^2", "1/min"})
+_NON_NEGATIVE_UNITS = frozenset({"s", "m", "ms", "m^2", "m^p", "1/min"})
+# Unitless fractions in [0, 1] besides the rates.
+_FRACTIONS = frozenset({"siap_completeness", "siap_spuriousness"})
+# The metrics that are one value per true OI.
+_PER_OI = frozenset({"discovery_time_s", "id_switches", "fragmentations"})
 #: A run line nested deeper than this is damaged (the metrics are two levels deep).
 MAX_LINE_DEPTH = 16
 _LINE_KEYS = frozenset({"planner", "index", "seed", "status", "metrics", "error"})
@@ -113,7 +117,8 @@ def _metric_problem(name: str, v: Any) -> str | None:
     """Why metric ``name`` = ``v`` is out of its range, or None.
 
     Counts are non-negative integers (a ``*_mean`` of counts a non-negative number),
-    rates (``*_rate*``, unitless) lie in [0, 1] or are null, durations, lengths and
+    rates (``*_rate*``, unitless) and the SIAP completeness and spuriousness lie in
+    [0, 1] or are null, durations, lengths and
     timings are non-negative or null, ``constraint_slack_min`` lies in [-1, 1].
     """
     unit = _METRIC_UNITS.get(name)
@@ -135,7 +140,7 @@ def _metric_problem(name: str, v: Any) -> str | None:
     if name == "faults":
         return None if isinstance(v, list) and all(isinstance(f, dict) for f in v) else \
             f"metrics.{name} = {v!r} is not a list of objects"
-    items = v if isinstance(v, list) and name == "discovery_time_s" else [v]
+    items = v if isinstance(v, list) and name in _PER_OI else [v]
     for x in items:
         if x is None and unit != "count":
             continue
@@ -144,7 +149,7 @@ def _metric_problem(name: str, v: Any) -> str | None:
                 (is_int(x) and x >= 0)
             kind = "a non-negative number" if name.endswith("_mean") else \
                 "a non-negative integer (a count)"
-        elif "_rate" in name and unit == "":
+        elif ("_rate" in name or name in _FRACTIONS) and unit == "":
             ok, kind = _is_number(x) and 0.0 <= x <= 1.0, "a rate in [0, 1] or null"
         elif name == "constraint_slack_min":
             ok, kind = _is_number(x) and -1.0 <= x <= 1.0, "in [-1, 1] or null"

@@ -11,10 +11,12 @@ import pytest
 
 from jet_mj.experiments.montecarlo import child_seeds
 from jet_mj.experiments.regression import (
+    ADDED_LATER,
     CASES,
     ROOT_SEED,
     STATISTICS,
     bonferroni_z,
+    compare,
     compare_means,
     compare_ratio,
     comparisons_count,
@@ -27,8 +29,9 @@ GOLDEN_DIR = Path(__file__).resolve().parents[1] / "golden"
 
 
 def test_bonferroni_z_for_the_family() -> None:
-    assert comparisons_count() == len(CASES) * len(STATISTICS) == 20
+    assert comparisons_count() == len(CASES) * len(STATISTICS) == 24
     assert bonferroni_z(20) == pytest.approx(3.0233, abs=1e-3)
+    assert bonferroni_z(24) == pytest.approx(3.0788, abs=1e-3)
     assert bonferroni_z(1) == pytest.approx(1.95996, abs=1e-4)
 
 
@@ -73,20 +76,35 @@ def test_ratio_test_uses_the_run_to_run_spread() -> None:
 
 
 def test_per_run_values_restrict_the_censored_times() -> None:
-    def run(disc: list, all_t, rmse: float, confirmed: int) -> dict:
+    def run(disc: list, all_t, rmse: float | None, confirmed: int, **more) -> dict:
         return {"status": "ok", "seed": 1, "metrics": {
             "horizon_detect_rate": 0.5, "horizon_checks": 4, "track_loss_rate_per_min": 1.0,
             "discovery_time_s": disc, "all_discovered_time_s": all_t,
-            "tracking_rmse_m": rmse, "tracks_confirmed": confirmed, "wall_time_s": 3.0}}
+            "tracking_rmse_m": rmse, "tracks_confirmed": confirmed, "wall_time_s": 3.0,
+            **more}}
 
-    values = per_run_values([run([2.0, None, 30.0], None, 0.0, 0),
-                             run([4.0, 6.0, 8.0], 8.0, 0.2, 3),
+    values = per_run_values([run([2.0, None, 30.0], None, 0.0, 0),  # a line without GOSPA
+                             run([4.0, 6.0, 8.0], 8.0, 0.2, 3, gospa_mean_m=1.25),
+                             run([4.0, 6.0, 8.0], 8.0, None, 1, gospa_mean_m=2.0),
                              {"status": "error", "seed": 2}], duration_s=20.0)
-    assert values["errors"] == 1 and values["seed"] == [1, 1]
-    assert values["discovery_time_restricted_s"] == [pytest.approx(14.0), pytest.approx(6.0)]
-    assert values["all_discovered_time_restricted_s"] == [20.0, 8.0]
-    assert values["tracking_rmse_m"] == [None, 0.2]
-    assert values["horizon_hits"] == [2, 2]
+    assert values["errors"] == 1 and values["seed"] == [1, 1, 1]
+    assert values["discovery_time_restricted_s"] == [pytest.approx(14.0), pytest.approx(6.0),
+                                                     pytest.approx(6.0)]
+    assert values["all_discovered_time_restricted_s"] == [20.0, 8.0, 8.0]
+    # No value, not a perfect one: without a (credited) confirmed track.
+    assert values["tracking_rmse_m"] == [None, 0.2, None]
+    assert values["gospa_mean_m"] == [None, 1.25, 2.0]
+    assert values["horizon_hits"] == [2, 2, 2]
+
+
+def test_a_golden_file_without_a_statistic_is_read_and_fails_its_comparison() -> None:
+    golden = load_golden(GOLDEN_DIR, CASES[0])
+    per_run = {k: v for k, v in golden["per_run"].items() if k != "gospa_mean_m"}
+    summary = summarise_values(per_run)
+    assert "gospa_mean_m" not in summary and "tracking_rmse_m" in summary
+    result = compare({"per_run": per_run}, {**per_run, "gospa_mean_m": [1.0] * 12},
+                     "gospa_mean_m", z=3.0)
+    assert not result.passed and "regen-golden" in result.describe()
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c.planner for c in CASES])
@@ -97,5 +115,7 @@ def test_golden_file_is_consistent(case) -> None:
     assert per_run["seed"] == child_seeds(ROOT_SEED, case.runs)
     for name in ("horizon_hits", "horizon_checks", *[s for s in STATISTICS
                                                      if STATISTICS[s][0] == "mean"]):
+        if name in ADDED_LATER and name not in per_run:
+            continue  # a golden file made before the statistic (scripts/regen-golden)
         assert len(per_run[name]) == case.runs, name
     assert golden["summary"] == summarise_values(per_run)
