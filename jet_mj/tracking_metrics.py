@@ -324,7 +324,7 @@ def score_step(truth_xy: np.ndarray, track_ids: np.ndarray | list[int], track_xy
 def identity_switches(oi_track: np.ndarray, present: np.ndarray | None = None) -> list[int]:
     """Identity switches per OI from its associated track ids (K, m) (module notes)."""
     ids = np.asarray(oi_track, dtype=np.int64)
-    ids = ids.reshape(len(ids), -1)
+    ids = ids[:, None] if ids.ndim == 1 else ids
     mask = np.ones(ids.shape, dtype=bool) if present is None else np.asarray(present, bool)
     out = []
     for j in range(ids.shape[1]):
@@ -337,7 +337,7 @@ def identity_switches(oi_track: np.ndarray, present: np.ndarray | None = None) -
 def fragmentations(oi_track: np.ndarray, present: np.ndarray | None = None) -> list[int]:
     """Fragmentations per OI from its associated track ids (K, m) (module notes)."""
     ids = np.asarray(oi_track, dtype=np.int64)
-    ids = ids.reshape(len(ids), -1)
+    ids = ids[:, None] if ids.ndim == 1 else ids
     mask = np.ones(ids.shape, dtype=bool) if present is None else np.asarray(present, bool)
     out = []
     for j in range(ids.shape[1]):

@@ -18,11 +18,13 @@ from pathlib import Path
 
 import pytest
 
+from jet_mj.bench import reference_code_digest
 from jet_mj.cli import main
 from jet_mj.experiments.montecarlo import run_montecarlo, summary_without_timings
 from jet_mj.experiments.run_lines import read_runs
 from jet_mj.metrics import (
     PATH_HEALTH_METRICS,
+    TRACKING_METRICS,
     WALL_STAGES,
     MetricsFileError,
     deterministic_part,
@@ -254,18 +256,34 @@ def test_a_metrics_json_from_before_the_stage_timings_still_loads(metrics_text: 
 
 def test_a_metrics_json_from_before_the_path_counters_loads_and_digests_alike(
         metrics_text: str, tmp_path: Path) -> None:
-    """Files written before the path-health counters still load, and the digest they
-    recorded is the new file's digest without the counters: the bench compares its
-    episodes against such a digest (``jet_mj.bench.REFERENCE_DIGESTS``)."""
+    """Files written before the path-health counters (and so before the tracking
+    metrics) still load, and the digest they recorded is the new file's digest without
+    either: ``jet_mj.bench.reference_code_digest`` turns an episode's metrics into the
+    digest such a file recorded (``jet_mj.bench.REFERENCE_DIGESTS``)."""
     new = json.loads(metrics_text)
-    old = {k: v for k, v in new.items() if k not in PATH_HEALTH_METRICS}
-    assert len(old) == len(new) - len(PATH_HEALTH_METRICS)
+    gone = (*PATH_HEALTH_METRICS, *TRACKING_METRICS)
+    old = {k: v for k, v in new.items() if k not in gone}
+    assert len(old) == len(new) - len(gone)
+    # Such a file says 0.0 where the metrics say null: there was no track.
+    old.update({k: 0.0 for k in ("tracking_rmse_m", "cov_norm_mean_m2", "cov_norm_p95_m2")
+                if old[k] is None})
     old["digest"] = metrics_digest(old)
     path = tmp_path / "metrics.json"
     path.write_text(json.dumps(old))
     assert load_metrics(path) == old
-    assert metrics_digest(new, without=PATH_HEALTH_METRICS) == old["digest"]
-    assert metrics_digest(new) != old["digest"]
+    assert reference_code_digest(new) == old["digest"]
+    assert metrics_digest(new, without=PATH_HEALTH_METRICS) != old["digest"]
+
+
+def test_a_metrics_json_from_before_the_tracking_metrics_loads(metrics_text: str,
+                                                              tmp_path: Path) -> None:
+    new = json.loads(metrics_text)
+    old = {k: v for k, v in new.items() if k not in TRACKING_METRICS}
+    old["digest"] = metrics_digest(old)
+    path = tmp_path / "metrics.json"
+    path.write_text(json.dumps(old))
+    assert load_metrics(path) == old
+    assert metrics_digest(new, without=TRACKING_METRICS) == old["digest"]
 
 
 def test_run_replaces_a_corrupt_metrics_json_in_its_folder(

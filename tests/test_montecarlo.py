@@ -113,7 +113,7 @@ def test_sweep_writes_the_comparison_table_and_chart(tmp_path: Path) -> None:
     assert sorted(rows) == sorted(planners)  # one row per planner
     for planner, cells in rows.items():
         s = summary["planners"][planner]
-        runs, detect, tracked, found, losses, solver = cells
+        runs, detect, tracked, found, losses, gospa, solver = cells
         assert runs == f"{s['runs'] - s['errors']} / {s['errors']}"
         assert detect.endswith(f"({s['horizon_checks']} checks)")
         lo, hi = s["all_tracked_at_end_ci95"]
@@ -123,6 +123,9 @@ def test_sweep_writes_the_comparison_table_and_chart(tmp_path: Path) -> None:
                                 else f"{s['all_discovered_time_s_median']:g} s")
         lo, hi = s["track_loss_rate_per_min_ci95"]
         assert losses == f"{s['track_loss_rate_per_min_mean']:.2f} [{lo:.2f}, {hi:.2f}]"
+        lo, hi = s["gospa_mean_m_ci95"]
+        assert s["gospa_runs"] == 2
+        assert gospa == f"{s['gospa_mean_m_mean']:.2f} [{lo:.2f}, {hi:.2f}]"
         assert solver == f"{100 * s['solver_failure_fraction']:.2f} % ({s['solver_solves']} solves)"
     png = (out / COMPARISON_PNG).read_bytes()
     assert len(png) > len(PNG_MAGIC) and png.startswith(PNG_MAGIC)
@@ -154,6 +157,8 @@ def test_comparison_formats_the_summary_numbers(tmp_path: Path) -> None:
                             "greedy-nbv": row(None, [None, None], 0, None, 0.625)}}
     md_path, png_path = write_comparison(summary, tmp_path, duration_s=40.0)
     md = md_path.read_text()
+    # A summary without GOSPA (written before the tracking metrics): no GOSPA column.
+    assert "GOSPA" not in md
     assert md.splitlines()[0] == "`paper-multi`, root seed 3, 20 runs per planner (40 s each)."
     assert "1 - alpha" not in md  # not known here: not quoted
     rows = _table_rows(md)
@@ -162,6 +167,15 @@ def test_comparison_formats_the_summary_numbers(tmp_path: Path) -> None:
     assert rows["greedy-nbv"][1:3] == ["n/a (0 checks)", "95 % [76, 99]"]
     assert rows["greedy-nbv"][3] == "not reached (62.5 %)"
     assert png_path.read_bytes().startswith(PNG_MAGIC)
+    # With GOSPA: its column beside the loss rate, a planner without a value reads n/a.
+    summary["planners"]["jet"].update(gospa_mean_m_mean=1.3216, gospa_mean_m_ci95=[1.1, 1.55])
+    summary["planners"]["greedy-nbv"].update(gospa_mean_m_mean=None,
+                                             gospa_mean_m_ci95=[None, None])
+    md = write_comparison(summary, tmp_path, duration_s=40.0)[0].read_text()
+    assert "bootstrap for the mean loss rate and the mean GOSPA)" in md
+    rows = _table_rows(md)
+    assert rows["jet"][4:] == ["0.45 [0.23, 0.71]", "1.32 [1.10, 1.55]", "0.08 % (36988 solves)"]
+    assert rows["greedy-nbv"][5] == "n/a"
 
 
 @pytest.fixture(scope="module")
