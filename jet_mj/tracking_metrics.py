@@ -45,15 +45,20 @@ here, and for ``p > 1`` whenever both assignments coincide.)
 The association of tracks to OIs (SIAP, identity switches, fragmentations),
 with ``D`` = ``siap_association_m``, at each step:
 
-1. *Primary pairs*: the one-to-one assignment of tracks to present OIs that
-   minimises ``sum d_D(x_i, y_pi(i))^2`` (the GOSPA assignment with cut-off
-   ``D`` and ``p = 2``), keeping the pairs with ``d < D``. An OI has at most
-   one primary track: its *associated track* at that step.
-2. *Duplicates*: every other track closer than ``D`` to a present OI is
+1. *Kept pairs*: an OI and its primary track of the step before stay paired
+   while both are there and closer than ``D`` (as CLEAR MOT keeps its
+   correspondences, Bernardin and Stiefelhagen 2008): a second track coming
+   near an OI does not take it over by being a little closer.
+2. *Primary pairs*: the kept pairs, and among the other OIs and tracks the
+   one-to-one assignment that minimises ``sum d_D(x_i, y_pi(i))^2`` (the GOSPA
+   assignment with cut-off ``D`` and ``p = 2``), keeping its pairs with
+   ``d < D``. An OI has at most one primary track: its *associated track* at
+   that step.
+3. *Duplicates*: every other track closer than ``D`` to a present OI is
    associated with the nearest such OI (the lowest index on a tie). An OI
    with a duplicate always has a primary track (else the assignment would
    pair them), so duplicates raise the ambiguity and never the completeness.
-3. Every remaining track is *spurious* at that step.
+4. Every remaining track is *spurious* at that step.
 
 SIAP (Votruba et al., "Single Integrated Air Picture (SIAP) metrics
 implementation", 2001), as Stone Soup's ``SIAPMetrics`` computes it, summed
@@ -84,6 +89,7 @@ same numbers bit for bit.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -237,15 +243,25 @@ class Association:
     track_error_m: np.ndarray
 
 
-def associate(truth_xy: np.ndarray, track_xy: np.ndarray, *, distance_m: float
-              ) -> Association:
-    """Associate tracks (k, 2) with true OIs (m, 2) closer than ``distance_m``, m."""
+def associate(truth_xy: np.ndarray, track_xy: np.ndarray, *, distance_m: float,
+              keep: Sequence[tuple[int, int]] = ()) -> Association:
+    """Associate tracks (k, 2) with true OIs (m, 2) closer than ``distance_m``, m.
+
+    ``keep`` lists the (OI, track) index pairs of the step before (module notes,
+    "Kept pairs"); each stays paired if closer than ``distance_m``.
+    """
     d = distances(truth_xy, track_xy)
     m, k = d.shape
     oi_track = np.full(m, NO_TRACK, dtype=np.int64)
     track_oi = np.full(k, NO_TRACK, dtype=np.int64)
-    rows, cols = _assign(np.where(d < distance_m, d, distance_m) ** 2)
-    for i, j in zip(rows, cols, strict=True):
+    for i, j in keep:
+        if d[i, j] < distance_m and oi_track[i] == NO_TRACK and track_oi[j] == NO_TRACK:
+            oi_track[i], track_oi[j] = j, i
+    free_oi = np.flatnonzero(oi_track == NO_TRACK)
+    free_track = np.flatnonzero(track_oi == NO_TRACK)
+    sub = d[np.ix_(free_oi, free_track)]
+    rows, cols = _assign(np.where(sub < distance_m, sub, distance_m) ** 2)
+    for i, j in zip(free_oi[rows], free_track[cols], strict=True):
         if d[i, j] < distance_m:
             oi_track[i], track_oi[j] = j, i
     for j in range(k):
@@ -283,8 +299,8 @@ class TrackingStep:
 
 
 def score_step(truth_xy: np.ndarray, track_ids: np.ndarray | list[int], track_xy: np.ndarray,
-               config: MetricsConfig, present: np.ndarray | None = None
-               ) -> tuple[TrackingStep, Association]:
+               config: MetricsConfig, present: np.ndarray | None = None,
+               previous: np.ndarray | None = None) -> tuple[TrackingStep, Association]:
     """GOSPA, OSPA and the association of one step.
 
     Parameters
@@ -294,6 +310,7 @@ def score_step(truth_xy: np.ndarray, track_ids: np.ndarray | list[int], track_xy
     track_xy : (k, 2) their position means, m.
     config : the metric parameters.
     present : (m,) which OIs are in the arena (None: all); the others are left out.
+    previous : (m,) the ``oi_track`` of the step before (None: the first step).
 
     Returns
     -------
@@ -308,7 +325,11 @@ def score_step(truth_xy: np.ndarray, track_ids: np.ndarray | list[int], track_xy
     ids = np.asarray(track_ids, dtype=np.int64).reshape(-1)
     g = gospa(here, tracks, c_m=config.gospa_c_m, p=config.gospa_p, alpha=config.gospa_alpha)
     o = ospa(here, tracks, c_m=config.ospa_c_m, p=config.ospa_p)
-    assoc = associate(here, tracks, distance_m=config.siap_association_m)
+    column = {int(tid): j for j, tid in enumerate(ids)}
+    keep = [] if previous is None else [
+        (i, column[int(previous[j])]) for i, j in enumerate(index)
+        if int(previous[j]) in column]
+    assoc = associate(here, tracks, distance_m=config.siap_association_m, keep=keep)
     oi_track = np.full(len(truth), NO_TRACK, dtype=np.int64)
     for i, j in enumerate(assoc.oi_track):
         if j != NO_TRACK:
@@ -374,7 +395,9 @@ class TrackingScore:
     def step(self, truth_xy: np.ndarray, track_ids: np.ndarray | list[int],
              track_xy: np.ndarray, present: np.ndarray | None = None) -> TrackingStep:
         """Score one planning step (arguments as for :func:`score_step`)."""
-        record, assoc = score_step(truth_xy, track_ids, track_xy, self.config, present)
+        previous = self._oi_track[-1] if self._oi_track else None
+        record, assoc = score_step(truth_xy, track_ids, track_xy, self.config, present,
+                                   previous)
         mask = record.oi_present
         self._gospa.append((record.gospa_m, record.gospa_localisation, record.gospa_missed,
                             record.gospa_false))

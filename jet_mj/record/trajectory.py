@@ -29,7 +29,7 @@ from jet_mj.record import (
 from jet_mj.record.snapshot import StepSnapshot
 from jet_mj.scenario import Scenario
 from jet_mj.sensing.detector import DetectionModel
-from jet_mj.tracking_metrics import score_step
+from jet_mj.tracking_metrics import TrackingScore
 
 TRAJECTORY_VERSION = 1
 # The tracking series (jet_mj.tracking_metrics): a file written before them lacks them.
@@ -190,6 +190,7 @@ class TrajectoryRecorder:
         self._tracks: list[tuple[int, int, np.ndarray, np.ndarray]] = []
         self._dets: list[tuple[int, int, int, np.ndarray]] = []
         self._track_oi: list[int] = []
+        self._score: TrackingScore | None = None  # for steps no episode scored
         self._heat: list[np.ndarray] = []
         self._heat_t: list[float] = []
         self._stats: list[dict[str, float]] = []
@@ -245,10 +246,11 @@ class TrajectoryRecorder:
         truth = np.asarray(s.target_states_true, dtype=float).reshape(-1, 4)[:, :2]
         tracking = s.tracking
         if tracking is None:
-            tracking, _ = score_step(truth, [tr.id for tr in s.tracks],
-                                     np.array([np.asarray(tr.mean)[:2] for tr in s.tracks],
-                                              dtype=float).reshape(-1, 2),
-                                     self._scenario.metrics)
+            if self._score is None:
+                self._score = TrackingScore(len(truth), self._scenario.metrics)
+            tracking = self._score.step(truth, [tr.id for tr in s.tracks],
+                                        np.array([np.asarray(tr.mean)[:2] for tr in s.tracks],
+                                                 dtype=float).reshape(-1, 2))
         for name in _STEP_SERIES:
             self._add(name, float(getattr(tracking, name)))
         self._add("oi_present", np.asarray(tracking.oi_present, dtype=bool))
