@@ -77,9 +77,9 @@ Stone Soup reports 0, 1, 0 and 0 where these are null.
 Per OI, over the steps at which the OI is present (in order):
 
 * an *identity switch* is a step at which the OI's associated track id differs
-  from its associated track id at the last earlier step at which it had one;
+  from its associated track id at the last preceding step at which it had one;
 * a *fragmentation* is a step at which the OI has an associated track, had none
-  at the step before, and had one at some earlier step (an associated ->
+  at the step before, and had one at some preceding step (an associated ->
   unassociated -> associated interruption). A track re-found under a new id
   after a gap is one fragmentation and one identity switch.
 
@@ -364,7 +364,7 @@ def fragmentations(oi_track: np.ndarray, present: np.ndarray | None = None) -> l
     for j in range(ids.shape[1]):
         held = ids[mask[:, j], j] != NO_TRACK
         starts = held[1:] & ~held[:-1]  # associated again after a step without
-        seen = np.cumsum(held)[:-1] > 0  # ... and associated at some earlier step
+        seen = np.cumsum(held)[:-1] > 0  # ... and associated at some preceding step
         out.append(int(np.count_nonzero(starts & seen)))
     return out
 
