@@ -101,6 +101,12 @@ def test_trajectory_round_trip(run_dir: Path) -> None:
     assert list(traj.track_step) == list(range(6, 30)) and set(traj.track_id) == {1}
     assert list(traj.det_step) == [6]
     assert list(traj.stats_keys) == ["nbv_ms", "path_ms", "v[0]", "v[1]"]
+    # The tracking series, scored by the recorder (no episode scored these steps): the
+    # track sits on the OI from step 6 on.
+    assert traj.gospa_m.shape == (30,) and traj.oi_present.all()
+    np.testing.assert_allclose(traj.gospa_m[:6], math.sqrt(2.0))  # one OI missed
+    assert np.all(traj.gospa_m[6:] == 0.0) and list(traj.oi_track[:, 0]) == [-1] * 6 + [1] * 24
+    assert list(traj.track_oi) == [0] * 24
     np.testing.assert_allclose(traj.stats[:, 0], 3.0 + np.arange(30))
     # The density integrates to one over the arena (one Gaussian well inside it).
     cell = (EXTENT[1] - EXTENT[0]) / traj.heat.shape[2]
@@ -154,6 +160,16 @@ def test_load_trajectory_checks_version_and_fields(run_dir: Path, tmp_path: Path
     np.savez(tmp_path / "part.npz", **{k: v for k, v in data.items() if k != "robot_cov"})
     with pytest.raises(TrajectoryError, match="robot_cov"):
         load_trajectory(tmp_path / "part.npz")
+    # A file written before the tracking series loads, without them.
+    from jet_mj.record.trajectory import _ADDED_LATER
+
+    np.savez(tmp_path / "before.npz", **{k: v for k, v in data.items()
+                                         if k not in _ADDED_LATER})
+    before = load_trajectory(tmp_path / "before.npz")
+    assert before.gospa_m is None and before.oi_track is None and before.n_steps == 30
+    np.savez(tmp_path / "half.npz", **{k: v for k, v in data.items() if k != "oi_track"})
+    with pytest.raises(TrajectoryError, match="oi_track"):
+        load_trajectory(tmp_path / "half.npz")
     (tmp_path / "text.npz").write_text("not an archive")
     with pytest.raises(TrajectoryError, match="not an .npz"):
         load_trajectory(tmp_path / "text.npz")

@@ -174,6 +174,22 @@ def test_calibration_study_and_bench_render(tmp_path: Path) -> None:
     assert table.startswith("jet-mj bench") and "path OCP warm, ours (IPOPT)" in table
 
 
+def test_gospa_is_a_column_where_the_file_has_it(tmp_path: Path) -> None:
+    gospa = {"gospa_mean_m_mean": 1.3216, "gospa_mean_m_ci95": [1.104, 1.551]}
+    doc = {**SUMMARY, "planners": {k: {**v, **gospa} for k, v in SUMMARY["planners"].items()}}
+    text = render([_write(tmp_path, "summary.json", doc)])
+    assert "| track losses per tracked-OI minute | mean GOSPA (m) | solver failures |" in text
+    assert "| 0.25 [0.00, 0.50] | 1.32 [1.10, 1.55] | 0.00 % (900 solves) |" in text
+    assert "bootstrap for the mean loss rate, the mean GOSPA and the median)." in text
+    assert "GOSPA" not in render([_write(tmp_path, "old.json", SUMMARY)])
+    headline = render([_write(tmp_path, "summary.json", doc)], headline=True)
+    assert "GOSPA" not in headline  # the headline keeps its five columns
+    level = {**LEVEL, "gospa_mean_m": 0.8123, "gospa_mean_m_ci95": [0.7, 0.93]}
+    cal = render([_write(tmp_path, "calibration.json", {**CALIBRATION, "levels": [level]})])
+    assert "| mean GOSPA (m) [95 % bootstrap] |" in cal
+    assert "| 487 | 10 (0 errors) | 0.81 [0.70, 0.93] |" in cal
+
+
 def test_a_file_without_provenance_says_so(tmp_path: Path) -> None:
     doc = {k: v for k, v in SUMMARY.items() if k != "provenance"}
     assert "not recorded" in render([_write(tmp_path, "summary.json", doc)])
