@@ -376,6 +376,10 @@ def _ratio(num: float, den: float) -> float | None:
 class TrackingScore:
     """Accumulates the tracking metrics over an episode, one :meth:`step` per planning step.
 
+    It keeps five floats per step (the GOSPA series and OSPA) and counts the rest as
+    it goes; the identity switches and fragmentations are those of
+    :func:`identity_switches` and :func:`fragmentations` over the steps' ``oi_track``.
+
     Parameters
     ----------
     n_targets : the episode's OIs ``m`` (present or not).
@@ -385,54 +389,60 @@ class TrackingScore:
     def __init__(self, n_targets: int, config: MetricsConfig | None = None) -> None:
         self.m = n_targets
         self.config = config or MetricsConfig()
-        self._gospa: list[tuple[float, float, float, float]] = []
-        self._ospa: list[float] = []
-        self._oi_track: list[np.ndarray] = []
-        self._present: list[np.ndarray] = []
+        self._series: dict[str, list[float]] = {name: [] for name in _SERIES}
+        self._previous: np.ndarray | None = None
         self._j = self._jt = self._n = self._na = 0
         self._pa = 0.0
+        # Per OI, over its present steps: its last associated track id, whether it had
+        # one at its last present step, and the counts.
+        self._last_id = np.full(n_targets, NO_TRACK, dtype=np.int64)
+        self._held = np.zeros(n_targets, dtype=bool)
+        self._switches = np.zeros(n_targets, dtype=np.int64)
+        self._fragments = np.zeros(n_targets, dtype=np.int64)
 
     def step(self, truth_xy: np.ndarray, track_ids: np.ndarray | list[int],
              track_xy: np.ndarray, present: np.ndarray | None = None) -> TrackingStep:
         """Score one planning step (arguments as for :func:`score_step`)."""
-        previous = self._oi_track[-1] if self._oi_track else None
         record, assoc = score_step(truth_xy, track_ids, track_xy, self.config, present,
-                                   previous)
-        mask = record.oi_present
-        self._gospa.append((record.gospa_m, record.gospa_localisation, record.gospa_missed,
-                            record.gospa_false))
-        self._ospa.append(record.ospa_m)
-        self._oi_track.append(record.oi_track)
-        self._present.append(mask)
+                                   self._previous)
+        self._previous = record.oi_track
+        for name in _SERIES:
+            self._series[name].append(getattr(record, name))
         associated = assoc.track_oi != NO_TRACK
-        self._j += int(np.count_nonzero(mask))
+        self._j += int(np.count_nonzero(record.oi_present))
         self._jt += int(np.count_nonzero(assoc.oi_track != NO_TRACK))
         self._n += len(assoc.track_oi)
         self._na += int(np.count_nonzero(associated))
         self._pa += float(np.sum(assoc.track_error_m[associated]))
+        here, ids = record.oi_present, record.oi_track
+        held = here & (ids != NO_TRACK)
+        seen = self._last_id != NO_TRACK
+        self._switches += held & seen & (ids != self._last_id)
+        self._fragments += held & seen & ~self._held
+        self._held = np.where(here, held, self._held)
+        self._last_id = np.where(held, ids, self._last_id)
         return record
 
     def metrics(self) -> dict[str, Any]:
         """The episode's tracking metrics, by their names in :data:`jet_mj.metrics.METRICS`."""
-        g = np.asarray(self._gospa, dtype=float).reshape(-1, 4)
-        names = ("gospa", "gospa_localisation", "gospa_missed", "gospa_false")
-        suffix = ("_m", "", "", "")
         out: dict[str, Any] = {}
-        for col, (name, unit) in enumerate(zip(names, suffix, strict=True)):
-            out[f"{name}_mean{unit}"] = float(np.mean(g[:, col])) if len(g) else None
-            out[f"{name}_final{unit}"] = float(g[-1, col]) if len(g) else None
-        out["ospa_mean_m"] = float(np.mean(self._ospa)) if self._ospa else None
+        for name, metric in zip(_SERIES[:4], ("gospa", "gospa_localisation", "gospa_missed",
+                                              "gospa_false"), strict=True):
+            values, unit = self._series[name], "_m" if name == "gospa_m" else ""
+            out[f"{metric}_mean{unit}"] = float(np.mean(values)) if values else None
+            out[f"{metric}_final{unit}"] = float(values[-1]) if values else None
+        ospa_values = self._series["ospa_m"]
+        out["ospa_mean_m"] = float(np.mean(ospa_values)) if ospa_values else None
         out["siap_completeness"] = _ratio(self._jt, self._j)
         out["siap_ambiguity"] = _ratio(self._na, self._jt)
         out["siap_spuriousness"] = _ratio(self._n - self._na, self._n)
         out["siap_positional_accuracy_m"] = _ratio(self._pa, self._na)
-        ids = (np.array(self._oi_track, dtype=np.int64).reshape(-1, self.m)
-               if self._oi_track else np.zeros((0, self.m), dtype=np.int64))
-        present = (np.array(self._present, dtype=bool).reshape(-1, self.m)
-                   if self._present else np.zeros((0, self.m), dtype=bool))
-        out["id_switches"] = identity_switches(ids, present)
-        out["fragmentations"] = fragmentations(ids, present)
+        out["id_switches"] = [int(v) for v in self._switches]
+        out["fragmentations"] = [int(v) for v in self._fragments]
         return out
+
+
+_SERIES = ("gospa_m", "gospa_localisation", "gospa_missed", "gospa_false", "ospa_m")
 
 
 __all__ = ["NO_TRACK", "Association", "Gospa", "MetricsConfig", "TrackingScore",

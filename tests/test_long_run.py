@@ -173,8 +173,9 @@ class _Probe:
         self.primaries[k] = int(inside.sum())
         self.n_tracks[k] = len(snap.tracks)
         # What EpisodeMetrics appends this step: planner ms, belief ms, one
-        # cov norm per confirmed track, and nbv/path ms when the planner reports them.
-        self.appended_floats[k] = 2 + len(snap.tracks) + ("nbv_ms" in snap.stats) + (
+        # cov norm per confirmed track, nbv/path ms when the planner reports them, and
+        # the tracking metrics' five (GOSPA and its parts, OSPA).
+        self.appended_floats[k] = 7 + len(snap.tracks) + ("nbv_ms" in snap.stats) + (
             "path_ms" in snap.stats)
         if self._last_assignment is not None:
             robots = set(self._last_assignment) | set(snap.assignment)

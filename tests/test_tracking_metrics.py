@@ -317,6 +317,9 @@ def test_the_trajectory_holds_what_the_metrics_were_computed_from(
         again = score.metrics()
         assert {k: run.metrics[k] for k in again} == again, name
         assert run.metrics["gospa_mean_m"] == float(np.mean(run.per_step["gospa_m"]))
+        # The counts kept as the run goes are the definitions' over the saved arrays.
+        assert run.metrics["id_switches"] == identity_switches(run.oi_track, run.present)
+        assert run.metrics["fragmentations"] == fragmentations(run.oi_track, run.present)
 
 
 # ---------------------------------------------------------------------------
