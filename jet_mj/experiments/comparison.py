@@ -88,22 +88,22 @@ def _discovery_cell(row: Mapping[str, Any]) -> str:
     return f"{when} ({format_percent(share)} %)"
 
 
-def _loss_cell(row: Mapping[str, Any]) -> str:
-    mean = _num(row.get("track_loss_rate_per_min_mean"))
+def _mean_cell(row: Mapping[str, Any], name: str) -> str:
+    """``name``'s mean over runs with its 95 % interval, two decimals."""
+    mean = _num(row.get(f"{name}_mean"))
     if mean is None:
         return "n/a"
-    ci = _interval(row.get("track_loss_rate_per_min_ci95"))
+    ci = _interval(row.get(f"{name}_ci95"))
     bounds = f" [{ci[0]:.2f}, {ci[1]:.2f}]" if ci else ""
     return f"{mean:.2f}{bounds}"
+
+
+def _loss_cell(row: Mapping[str, Any]) -> str:
+    return _mean_cell(row, "track_loss_rate_per_min")
 
 
 def _gospa_cell(row: Mapping[str, Any]) -> str:
-    mean = _num(row.get("gospa_mean_m_mean"))
-    if mean is None:
-        return "n/a"
-    ci = _interval(row.get("gospa_mean_m_ci95"))
-    bounds = f" [{ci[0]:.2f}, {ci[1]:.2f}]" if ci else ""
-    return f"{mean:.2f}{bounds}"
+    return _mean_cell(row, "gospa_mean_m")
 
 
 def has_gospa(summary: Mapping[str, Any]) -> bool:
