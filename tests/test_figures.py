@@ -329,6 +329,17 @@ def test_timeseries_panels_are_named_with_their_units(run_dir: Path) -> None:
     roles = panels[titles.index("Roles (the planner's label per robot)")]
     role_labels = [t.get_text() for t in roles.get_legend().get_texts()]
     assert role_labels == ["exploring", "tracking (chance-constrained)"]
+    # The tracking scores: GOSPA and OSPA in m, GOSPA's parts stacked in m^p and
+    # summing to GOSPA^p (p = 2 by default) at every step.
+    traj = load_trajectory(run_dir)
+    scores = next(ax for ax, t in zip(panels, titles, strict=True)
+                  if t.startswith("Tracking: GOSPA and OSPA"))
+    assert scores.get_ylabel() == "distance (m)"
+    assert [t.get_text() for t in scores.get_legend().get_texts()] == ["GOSPA", "OSPA"]
+    parts = next(ax for ax, t in zip(panels, titles, strict=True)
+                 if t.startswith("Tracking: GOSPA^p in its parts"))
+    top = parts.collections[-1].get_paths()[0].vertices[:, 1].max()
+    assert top == pytest.approx(float(np.max(traj.gospa_m ** 2)), rel=1e-9)
     # One unit per panel: the planner's ms timings apart from the rest.
     timing = panels[titles.index("Planner: computation time")]
     assert timing.get_ylabel() == "time (ms)"

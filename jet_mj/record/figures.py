@@ -275,6 +275,25 @@ def _role_spans(roles: np.ndarray, t: np.ndarray, dt_s: float
     return out
 
 
+def _plot_tracking_scores(ax_m: Axes, ax_parts: Axes, traj: Trajectory) -> None:
+    """GOSPA and OSPA per step (m), and GOSPA^p split into its parts (m^p), stacked."""
+    t = traj.t_s
+    ax_m.plot(t, traj.gospa_m, color="k", lw=1.0, label="GOSPA")
+    if traj.ospa_m is not None:
+        ax_m.plot(t, traj.ospa_m, color="0.5", lw=1.0, ls="--", label="OSPA")
+    _panel(ax_m, "Tracking: GOSPA and OSPA between the true OIs and the confirmed tracks",
+           "distance (m)")
+    _legend_right(ax_m)
+    parts = [(traj.gospa_localisation, "localisation", "#0072B2"),
+             (traj.gospa_missed, "missed OIs", "#D55E00"),
+             (traj.gospa_false, "false tracks", "#CC79A7")]
+    ax_parts.stackplot(t, *[p for p, _, _ in parts], labels=[lab for _, lab, _ in parts],
+                       colors=[c for _, _, c in parts], step="post", lw=0)
+    _panel(ax_parts, "Tracking: GOSPA^p in its parts (they sum to GOSPA^p)",
+           "GOSPA$^p$ (m$^p$)")
+    _legend_right(ax_parts)
+
+
 def plot_run_timeseries(traj: Trajectory) -> Figure:
     """Time series of a run, one quantity (one unit) per panel, each panel titled.
 
@@ -282,7 +301,8 @@ def plot_run_timeseries(traj: Trajectory) -> Figure:
     controller's reference error (distance of each robot from its planned
     reference, m), each robot's role over time, the untracked belief
     (expected number of untracked OIs; mixture components), detections and
-    confirmed tracks per step, then the planner's statistics grouped by unit
+    confirmed tracks per step, GOSPA and OSPA (m) and GOSPA's parts (m^p) when
+    the file has them, then the planner's statistics grouped by unit
     (``*_ms``, ``*_s``, ``*_m`` and the rest). Robots keep their identity
     colours (:func:`jet_mj.record.robot_colour`) throughout; roles use the
     role colours; legends sit right of the panels.
@@ -300,7 +320,9 @@ def plot_run_timeseries(traj: Trajectory) -> Figure:
     rest = [j for j in range(len(keys)) if j not in taken]
     if rest:
         groups.append(("Planner: other statistics", "value (no unit)", rest[:8]))
-    n_axes = 6 + len(groups)
+    gospa = traj.gospa_m is not None
+    n_fixed = 8 if gospa else 6
+    n_axes = n_fixed + len(groups)
     fig = new_figure(9.0, 1.55 * n_axes + 0.6)
     axes = fig.subplots(n_axes, 1, sharex=True)
     t = traj.t_s
@@ -353,7 +375,9 @@ def plot_run_timeseries(traj: Trajectory) -> Figure:
     ax.plot(t, tracked, color=PAPER_YELLOW, lw=1.4, label="confirmed tracks")
     _panel(ax, "Detections and confirmed tracks", "count")
     _legend_right(ax)
-    for ax, (title, ylabel, cols) in zip(axes[6:], groups, strict=True):
+    if gospa:
+        _plot_tracking_scores(axes[6], axes[7], traj)
+    for ax, (title, ylabel, cols) in zip(axes[n_fixed:], groups, strict=True):
         for j in cols:  # markers: stages like NBV run only every T
             ax.plot(t, traj.stats[:, j], lw=0.8, marker=".", ms=3, label=keys[j])
         _panel(ax, title, ylabel)
