@@ -203,9 +203,10 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--headline", action="store_true",
                      help="for a summary.json: the short headline table")
     rep.add_argument("--table", metavar="NAME",
-                     help="for a study.json: only this table (covariance: paper, bounds, "
-                          "calibration; control-authority: seeds, steps, seed-0, riding; "
-                          "multi: summary)")
+                     help="for a summary.json: tracking (GOSPA, OSPA, SIAP, identity "
+                          "switches per planner); for a study.json: only this table "
+                          "(covariance: paper, bounds, calibration; control-authority: "
+                          "seeds, steps, seed-0, riding; multi: summary)")
 
     plot = sub.add_parser("plot", help="redraw a run's figures from DIR/trajectory.npz")
     plot.add_argument("dir", help="a `jet-mj run` output folder")

@@ -32,9 +32,11 @@ from typing import Any
 
 from jet_mj.experiments.comparison import (
     COLUMNS,
+    TRACKING_COLUMNS,
     comparison_columns,
     comparison_rows,
     intervals_note,
+    tracking_rows,
 )
 
 BLOCK_RE = re.compile(r"(<!-- jet-mj report (?P<args>[^>]*?) -->\n)(?P<body>.*?)"
@@ -117,6 +119,20 @@ def render_montecarlo(doc: Mapping[str, Any], *, headline: bool = False) -> str:
              f"{doc['runs_per_planner']} runs per planner. "
              f"{intervals_note(doc, median=True, gospa=not headline)}.")
     return "\n".join([title, "", *_table(head, rows), "", provenance_line(doc)]) + "\n"
+
+
+def render_tracking(doc: Mapping[str, Any]) -> str:
+    """The tracking metrics of a ``summary.json`` per planner (``--table tracking``).
+
+    Means over the runs of GOSPA and its parts, OSPA, SIAP, identity switches and
+    fragmentations (:func:`jet_mj.experiments.comparison.tracking_rows`).
+    """
+    title = (f"`{doc['scenario']}`, root seed {doc['root_seed']}, "
+             f"{doc['runs_per_planner']} runs per planner: the means over the runs of "
+             f"each run's tracking metrics (docs/metrics.md); the mean GOSPA with its "
+             f"95 % bootstrap interval, its parts in m^p (p = `metrics.gospa_p`).")
+    return "\n".join([title, "", *_table(TRACKING_COLUMNS, tracking_rows(doc)), "",
+                      provenance_line(doc)]) + "\n"
 
 
 def render_calibration(doc: Mapping[str, Any]) -> str:
@@ -445,7 +461,8 @@ def render(paths: Sequence[str | Path], *, headline: bool = False,
         ``study.json`` or ``bench.json`` (recognised by their contents).
     headline : for a ``summary.json``, the short headline table.
     table : for a ``study.json``, one of its tables by name (``--table NAME``;
-        :func:`render_study`).
+        :func:`render_study`); for a ``summary.json``, ``tracking``
+        (:func:`render_tracking`).
 
     Returns
     -------
@@ -455,7 +472,8 @@ def render(paths: Sequence[str | Path], *, headline: bool = False,
     ------
     ReportError
         For a file that is missing, not JSON, or none of the four kinds, and for
-        ``table`` with a file that is not a ``study.json`` or has no such table.
+        ``table`` with a file that is neither a ``study.json`` nor a ``summary.json``
+        or has no such table.
     """
     parts = []
     for path in paths:
@@ -464,9 +482,14 @@ def render(paths: Sequence[str | Path], *, headline: bool = False,
             kind = kind_of(doc)
         except ReportError as exc:
             raise ReportError(f"{path}: {exc}") from None
-        if table is not None and kind != "study":
-            raise ReportError(f"{path}: --table applies to a study.json only")
-        if kind == "montecarlo":
+        if table is not None and kind not in ("study", "montecarlo"):
+            raise ReportError(f"{path}: --table applies to a study.json or a summary.json "
+                              f"only")
+        if kind == "montecarlo" and table not in (None, "tracking"):
+            raise ReportError(f"{path}: summary.json has no table {table!r} (has: tracking)")
+        if kind == "montecarlo" and table == "tracking":
+            parts.append(render_tracking(doc))
+        elif kind == "montecarlo":
             parts.append(render_montecarlo(doc, headline=headline))
         elif kind == "calibrate":
             parts.append(render_calibration(doc))

@@ -316,5 +316,34 @@ def test_a_table_is_chosen_in_the_marker_and_on_the_command_line(tmp_path: Path,
     assert "| role switches | 11 |" in capsys.readouterr().out
     assert main(["report", "--table", "bogus", str(tmp_path / "study.json")]) == EXIT_BAD_INPUT
     assert "no table 'bogus' (has: summary)" in capsys.readouterr().err
-    with pytest.raises(ReportError, match="applies to a study.json only"):
+    with pytest.raises(ReportError, match="summary.json has no table 'summary'"):
         render([tmp_path / "summary.json"], table="summary")
+    with pytest.raises(ReportError, match="applies to a study.json or a summary.json only"):
+        render([_write(tmp_path, "calibration.json", CALIBRATION)], table="tracking")
+
+
+def test_the_tracking_table_gives_each_planners_tracking_means(tmp_path: Path) -> None:
+    from jet_mj.experiments.montecarlo import tracking_means
+
+    runs = [{"gospa_mean_m": 1.0, "gospa_localisation_mean": 0.01, "gospa_missed_mean": 1.5,
+             "gospa_false_mean": 0.0, "ospa_mean_m": 0.5, "siap_completeness": 0.75,
+             "siap_ambiguity": 1.0, "siap_spuriousness": None,
+             "siap_positional_accuracy_m": 0.1, "id_switches": [1, 0, 2],
+             "fragmentations": [0, 1, 0]},
+            {"gospa_mean_m": 2.0, "gospa_localisation_mean": 0.03, "gospa_missed_mean": 3.5,
+             "gospa_false_mean": 0.5, "ospa_mean_m": 1.0, "siap_completeness": 0.25,
+             "siap_ambiguity": 1.5, "siap_spuriousness": 0.2,
+             "siap_positional_accuracy_m": 0.3, "id_switches": [0, 0, 0],
+             "fragmentations": [1, 1, 1]},
+            {"gospa_mean_m": None}]  # a run line from before the tracking metrics
+    means = tracking_means(runs)
+    assert means["runs"] == 2 and means["gospa_missed_mean"] == 2.5
+    assert means["siap_spuriousness"] == 0.2  # over the run that has a value
+    assert means["id_switches_per_run"] == 1.5 and means["fragmentations_per_run"] == 2.0
+    gospa = {"gospa_mean_m_mean": 1.5, "gospa_mean_m_ci95": [1.0, 2.0], "tracking": means}
+    doc = {**SUMMARY, "planners": {"jet": {**ROW, **gospa}, "lawnmower": ROW}}
+    text = render([_write(tmp_path, "summary.json", doc)], table="tracking")
+    assert ("| `jet` | 2 | 1.50 [1.00, 2.00] | 0.020 | 2.500 | 0.250 | 0.750 | 0.500 | "
+            "1.250 | 0.200 | 0.200 | 1.50 | 2.00 |") in text
+    assert "| `lawnmower` | 0 | n/a |" in text  # a sweep without the tracking metrics
+    assert "Produced by `jet-mj montecarlo paper-multi --runs 2" in text

@@ -139,6 +139,39 @@ def comparison_rows(summary: Mapping[str, Any]) -> list[list[str]]:
     return rows
 
 
+TRACKING_COLUMNS = ("planner", "runs with tracking metrics", "mean GOSPA (m)",
+                    "localisation (m^p)", "missed OIs (m^p)", "false tracks (m^p)",
+                    "mean OSPA (m)", "SIAP completeness", "SIAP ambiguity",
+                    "SIAP spuriousness", "SIAP positional accuracy (m)",
+                    "identity switches per run", "fragmentations per run")
+"""The columns of :func:`tracking_rows`: the means of ``summary.json``'s ``tracking``."""
+
+
+def _plain(v: Any, digits: int) -> str:
+    num = _num(v)
+    return "n/a" if num is None else f"{num:.{digits}f}"
+
+
+def tracking_rows(summary: Mapping[str, Any]) -> list[list[str]]:
+    """Per planner, the means over runs of the tracking metrics (:data:`TRACKING_COLUMNS`).
+
+    From each planner's ``tracking`` (:func:`jet_mj.experiments.montecarlo.tracking_means`);
+    ``n/a`` where the summary has none (a sweep run before the tracking metrics).
+    """
+    rows = []
+    for planner, row in summary["planners"].items():
+        tr = row.get("tracking") or {}
+        rows.append([f"`{planner}`", str(int(tr.get("runs", 0))), _gospa_cell(row),
+                     *(_plain(tr.get(k), 3) for k in ("gospa_localisation_mean",
+                                                      "gospa_missed_mean", "gospa_false_mean",
+                                                      "ospa_mean_m", "siap_completeness",
+                                                      "siap_ambiguity", "siap_spuriousness",
+                                                      "siap_positional_accuracy_m")),
+                     _plain(tr.get("id_switches_per_run"), 2),
+                     _plain(tr.get("fragmentations_per_run"), 2)])
+    return rows
+
+
 def intervals_note(summary: Mapping[str, Any], *, median: bool = False,
                    gospa: bool = True) -> str:
     """What the intervals of the table are (``median``: the median's too; ``gospa``:

@@ -30,7 +30,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from multiprocessing import get_context
@@ -192,11 +192,39 @@ def hybrid_split(ok: list[dict[str, Any]], hits: int, checks: int) -> dict[str, 
     }
 
 
+#: The tracking metrics that :func:`tracking_means` averages over the runs.
+TRACKING_MEANS = ("gospa_mean_m", "gospa_localisation_mean", "gospa_missed_mean",
+                  "gospa_false_mean", "ospa_mean_m", "siap_completeness", "siap_ambiguity",
+                  "siap_spuriousness", "siap_positional_accuracy_m")
+
+
+def tracking_means(metrics: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """The runs' tracking metrics (:mod:`jet_mj.tracking_metrics`), averaged over runs.
+
+    Each of :data:`TRACKING_MEANS` is the mean over the runs that have a value
+    (a SIAP ratio is null in a run with nothing to count; a run line written
+    before the tracking metrics has none), ``None`` if none has;
+    ``id_switches_per_run`` and ``fragmentations_per_run`` are the mean over
+    the runs of each run's total over its OIs; ``runs`` counts the runs with
+    the tracking metrics.
+    """
+    scored = [m for m in metrics if m.get("gospa_mean_m") is not None]
+    out: dict[str, Any] = {"runs": len(scored)}
+    for name in TRACKING_MEANS:
+        values = [m[name] for m in scored if m.get(name) is not None]
+        out[name] = float(np.mean(values)) if values else None
+    for name in ("id_switches", "fragmentations"):
+        totals = [sum(m[name]) for m in scored if m.get(name) is not None]
+        out[f"{name}_per_run"] = float(np.mean(totals)) if totals else None
+    return out
+
+
 def summarise(rows: Iterable[dict[str, Any]]) -> dict[str, Any]:
     """Per planner: pooled rates with Wilson intervals, means with bootstrap intervals.
 
     ``gospa_mean_m_mean`` is the mean over the runs of each run's ``gospa_mean_m``
-    (``gospa_runs`` of them), with its 95 % bootstrap interval ``gospa_mean_m_ci95``.
+    (``gospa_runs`` of them), with its 95 % bootstrap interval ``gospa_mean_m_ci95``;
+    ``tracking`` holds the other tracking metrics' means (:func:`tracking_means`).
     """
     by_planner: dict[str, list[dict[str, Any]]] = {}
     for row in rows:
@@ -246,6 +274,7 @@ def summarise(rows: Iterable[dict[str, Any]]) -> dict[str, Any]:
             "gospa_mean_m_ci95": [_finite(v) for v in bootstrap_mean_interval(
                 gospa, np.random.default_rng(2))],
             "gospa_runs": len(gospa),
+            "tracking": tracking_means(ok),
             # Over the runs with a confirmed track (the others have no value).
             "cov_norm_mean_m2": float(np.mean(cov)) if cov else None,
             "planner_ms_p50_median": float(np.median([m["planner_ms_p50"] for m in ok])) if ok
