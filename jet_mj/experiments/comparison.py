@@ -10,6 +10,8 @@ with 3 decimals (the loss rate and GOSPA with 2), fractions as percentages, inte
 95 % (Wilson for proportions, bootstrap for the mean loss rate and the mean GOSPA).
 The GOSPA column (the mean over the runs of each run's ``gospa_mean_m``, m) is left out
 for a summary that has no GOSPA (written before the tracking metrics).
+:func:`tracking_rows` gives the tracking table (``jet-mj report --table tracking``): the
+means of each planner's ``tracking`` block.
 """
 
 from __future__ import annotations
