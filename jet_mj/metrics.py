@@ -556,7 +556,7 @@ class EpisodeMetrics:
             "cov_norm_mean_m2": float(np.mean(self._cov_norms)) if self._cov_norms else None,
             "cov_norm_p95_m2": _percentile(self._cov_norms, 95) if self._cov_norms else None,
             "tracking_rmse_m": math.sqrt(self._trk_sq / self._trk_n) if self._trk_n else None,
-            **self._tracking.metrics(),
+            **self._tracking.episode_metrics(),
             "horizon_checks": self.horizon_checks,
             "horizon_detect_rate": (self.horizon_hits / self.horizon_checks
                                     if self.horizon_checks else None),

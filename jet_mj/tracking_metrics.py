@@ -423,7 +423,7 @@ class TrackingScore:
         self._last_id = np.where(held, ids, self._last_id)
         return record
 
-    def metrics(self) -> dict[str, Any]:
+    def episode_metrics(self) -> dict[str, Any]:
         """The episode's tracking metrics, by their names in :data:`jet_mj.metrics.METRICS`."""
         out: dict[str, Any] = {}
         for name, metric in zip(_SERIES[:4], ("gospa", "gospa_localisation", "gospa_missed",

@@ -256,7 +256,7 @@ def crossing_run() -> Recorded:
                     track_state=track_state,
                     per_step={k: np.array(v) for k, v in per_step.items()},
                     oi_track=np.array(oi_track), track_oi=np.array(track_oi),
-                    metrics=score.metrics(), config=config)
+                    metrics=score.episode_metrics(), config=config)
 
 
 @pytest.fixture(scope="module")
@@ -314,7 +314,7 @@ def test_the_trajectory_holds_what_the_metrics_were_computed_from(
                 assert getattr(step, series) == run.per_step[series][k], (name, series, k)
             assert step.oi_track.tolist() == run.oi_track[k].tolist(), (name, k)
             assert step.track_oi.tolist() == run.track_oi[here].tolist(), (name, k)
-        again = score.metrics()
+        again = score.episode_metrics()
         assert {k: run.metrics[k] for k in again} == again, name
         assert run.metrics["gospa_mean_m"] == float(np.mean(run.per_step["gospa_m"]))
         # The counts kept as the run goes are the definitions' over the saved arrays.
