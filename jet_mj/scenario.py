@@ -331,6 +331,10 @@ class PlannerConfig:
     path_lateral_accel_limit_m_s2 : and keeps its centripetal acceleration ``|v omega|``
         below this, m/s^2 (an inner wheel lifts from about 6 m/s^2). 0, the default,
         leaves turns to the wheel-rate bounds, which cap it at 1.7 m/s^2 at 1 m/s. In [0, 50].
+    path_solver : how JET solves its path OCP every ``dt``: ``rti`` (the default), real-time
+        iterations from the shifted previous solution, with IPOPT for cold starts and
+        for steps whose KKT residual stays too large (:mod:`jet_mj.planning.rti`); or
+        ``ipopt``, a converged interior-point solve every step.
     assignment_cost : the cost of JET's assignment edges: ``euclidean`` (the paper: the
         distance to the OI's expected position at ``t0 + T``) or ``detection`` (-ln of
         the best achievable detection probability, which accounts for the robot's
@@ -346,6 +350,7 @@ class PlannerConfig:
     nbv_lookahead_m: float = 0.0
     path_accel_limit_m_s2: float = 0.0
     path_lateral_accel_limit_m_s2: float = 0.0
+    path_solver: str = "rti"
     assignment_cost: str = "euclidean"
 
     def __post_init__(self) -> None:
@@ -374,6 +379,8 @@ class PlannerConfig:
         check_non_negative("planner.path_accel_limit_m_s2", self.path_accel_limit_m_s2)
         check_non_negative("planner.path_lateral_accel_limit_m_s2",
                            self.path_lateral_accel_limit_m_s2)
+        if self.path_solver not in PATH_SOLVERS:
+            fail("planner.path_solver", self.path_solver, f"choose from {list(PATH_SOLVERS)}")
         if self.assignment_cost not in ASSIGNMENT_COSTS:
             fail("planner.assignment_cost", self.assignment_cost,
                  f"choose from {list(ASSIGNMENT_COSTS)}")
@@ -385,6 +392,7 @@ class PlannerConfig:
 
 
 ASSIGNMENT_COSTS = ("euclidean", "detection")
+PATH_SOLVERS = ("rti", "ipopt")
 PLANNERS = ("jet", "greedy-nbv", "lawnmower", "explore-then-track", "placeholder")
 # The forms of a planner spec: ``package.module:Attr.ibute`` and an entry-point name.
 _IDENT = r"[A-Za-z_][A-Za-z0-9_]*"

@@ -216,6 +216,7 @@ def test_forced_failure_falls_back_to_a_feasible_reference() -> None:
     assert opt.stats.as_dict() == {
         "solves": 3, "successes": 1, "failures": 2, "forced_failures": 2, "relaxed": 0,
         "retargeted": 0, "keepout_dropped": 0, "limits_dropped": 0, "warm_starts": 0,
+        "rti_steps": 0, "rti_fallbacks": 0,
         "fallback_previous": 1, "fallback_straight": 1}
 
 

@@ -125,7 +125,7 @@ class JetPlanner:
         # component wider than the arena) still get their NLP when they occur.
         self.nbv.prebuild(n, len(scenario.obstacles),
                           4 * scenario.estimation.untracked_max_components)
-        path_params = self.params.path
+        path_params = replace(self.params.path, solver=pc.path_solver)
         if pc.path_accel_limit_m_s2 > 0:
             path_params = replace(path_params, wheel_accel_max_rad_s2=(
                 pc.path_accel_limit_m_s2 / self.limits.wheel_radius_m))
@@ -293,6 +293,8 @@ class JetPlanner:
             "goal_retargets": float(sum(p.retargeted for p in path_stats)),
             "keepout_dropped": float(sum(p.keepout_dropped for p in path_stats)),
             "limits_dropped": float(sum(p.limits_dropped for p in path_stats)),
+            "path_rti_steps": float(sum(p.rti_steps for p in path_stats)),
+            "path_rti_fallbacks": float(sum(p.rti_fallbacks for p in path_stats)),
             "forced_failures": float(self._nbv_forced
                                      + sum(p.forced_failures for p in path_stats)),
         }

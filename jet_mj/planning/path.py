@@ -242,6 +242,7 @@ from jet_mj import interrupts
 from jet_mj.codegen import compile_functions, settings
 from jet_mj.gaussians import GaussianMixture, det, inv
 from jet_mj.planning.build_cache import BuildCache, array_key
+from jet_mj.planning.rti import RealTimeIteration
 from jet_mj.sensing.detector import DetectionModel
 
 __all__ = ["PathOptimizer", "PathParams", "PathSolution", "PathStats"]
@@ -297,7 +298,7 @@ class PathParams:
     omega_weight: float = 1e-4
     accel_weight: float = 1e-4
     angular_accel_weight: float = 1e-5
-    solver: Literal["ipopt"] = "ipopt"
+    solver: Literal["rti", "ipopt"] = "rti"
     max_iter: int = 100
     tolerance: float = 1e-6
     constraint_tolerance_m: float = 1e-7
@@ -313,6 +314,10 @@ class PathParams:
     keepout_bodies: int = 2
     wheel_accel_max_rad_s2: float | None = None
     lateral_accel_max_m_s2: float | None = None
+    rti_iterations: int = 2
+    rti_primal_tolerance_m: float = 1e-3
+    rti_dual_tolerance: float = 1e-2
+    rti_hessian_margin: float = 1e-5
 
     def __post_init__(self) -> None:
         for name in ("wheel_accel_max_rad_s2", "lateral_accel_max_m_s2"):
@@ -345,8 +350,8 @@ class PathParams:
                 and 0 < self.wheel_speed_fraction <= 1):
             raise ValueError(f"PathParams.wheel_speed_fraction = {self.wheel_speed_fraction!r}: "
                              "must be in (0, 1]")
-        if self.solver != "ipopt":
-            raise ValueError(f"PathParams.solver = {self.solver!r}: only 'ipopt' is supported")
+        if self.solver not in ("rti", "ipopt"):
+            raise ValueError(f"PathParams.solver = {self.solver!r}: must be 'rti' or 'ipopt'")
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -411,6 +416,8 @@ class PathStats:
     keepout_dropped: int = 0
     limits_dropped: int = 0
     warm_starts: int = 0
+    rti_steps: int = 0
+    rti_fallbacks: int = 0
     fallback_previous: int = 0
     fallback_straight: int = 0
 
@@ -430,6 +437,7 @@ class _Plan:
     goal_xy: np.ndarray
     lam_x: np.ndarray | None = None
     lam_g: np.ndarray | None = None
+    keepout_active: tuple[bool, ...] = ()
 
     @property
     def t_end_s(self) -> float:
@@ -540,6 +548,11 @@ class PathOptimizer:
         key = (params, limits, array_key(zeta, detector.offsets, s_o), detector.range_m,
                detector.fov_rad, settings())
         self.__dict__.update(BUILT_PATH_NLPS.get(key, self._build))
+        # Per optimiser: the QP solver hot-starts from its own last call, so a robot's
+        # plans depend on its own calls only (serial and pooled runs agree).
+        self._rti = RealTimeIteration(self._jac_fg, self._hess_lag, lbg=self._lbg,
+                                      ubg=self._ubg, margin=params.rti_hessian_margin,
+                                      **self._rti_structure)
 
     # -- NLP construction (once) -----------------------------------------------
 
@@ -710,6 +723,13 @@ class PathOptimizer:
         warm = {**ipopt, "warm_start_init_point": "yes", "warm_start_bound_push": 1e-6,
                 "warm_start_mult_bound_push": 1e-6, "mu_init": 1e-4}
         self._solver_warm = ca.nlpsol("path_warm", "ipopt", nlp, {**common, "ipopt": warm})
+        self._jac_fg = ca.Function("path_jac_fg", [w_mx, p_mx], [*grad_f(w_mx, p_mx),
+                                                                 *jac_g(w_mx, p_mx)])
+        self._hess_lag = hess_lag
+        self._rti_structure = dict(
+            fixed=np.arange(3), states=(5 * np.arange(1, n + 1)[:, None]
+                                        + np.arange(3)[None]).ravel(),
+            dynamics=(self._ng_stage * np.arange(n)[:, None] + np.arange(3)[None]).ravel())
 
         lbx = np.full(nw, -np.inf)
         ubx = np.full(nw, np.inf)
@@ -937,6 +957,7 @@ class PathOptimizer:
         par = np.concatenate([[h], goal, start, cols.ravel(order="F"),
                               self._accel_params(start_wheel_rates_rad_s),
                               self._keepout_params(start, time_to_go_s, keepout)])
+        active = tuple(bool(r2 > 0) for r2 in par[self._par_keep + 4::5])
         cont = self._continuation(t0_s, t_end, goal)
         if cont is not None:
             # The heading is free modulo 2 pi, the warm start is not: unwrap next to it.
@@ -959,7 +980,11 @@ class PathOptimizer:
                 guesses = [self._shift(cont, t0_s, h, start)]
                 solver, warm = self._solver_warm, True
                 self.stats.warm_starts += 1
+                # A real-time iteration continues the same problem: same goal, same end
+                # time and the same keep-out discs (a new disc changes the active set).
+                rti = p.solver == "rti" and cont.keepout_active == active
             else:
+                rti = False
                 straight = self._straight(start, goal, time_to_go_s)
                 guesses = [(straight, 0.0, 0.0)]
                 via = self._via_point(start, goal, time_to_go_s, mixture) \
@@ -982,8 +1007,15 @@ class PathOptimizer:
                 # within the limits: then plan without them, and without the keep-out.
                 attempts.append("limits")
             best = None
+            if rti:
+                best = self._rti_step(guesses[0], par, lbx, ubx)
+                if best is None:
+                    self.stats.rti_fallbacks += 1  # to IPOPT from the same warm start
+                else:
+                    self.stats.rti_steps += 1
+                    iters += self.params.rti_iterations
             for k_try, attempt in enumerate(attempts):
-                if best is not None and k_try >= len(guesses):
+                if best is not None and (rti or k_try >= len(guesses)):
                     break  # the fuller problem was feasible
                 if isinstance(attempt, str):
                     inert = par.copy()
@@ -1021,7 +1053,8 @@ class PathOptimizer:
                 _, w_opt, out, reason = best
                 xs, us = self._unpack_w(w_opt)
                 plan = _Plan(t0_s=t0_s, h_s=h, states=xs, controls=us, goal_xy=goal.copy(),
-                             lam_x=_dm_vec(out["lam_x"]), lam_g=_dm_vec(out["lam_g"]))
+                             lam_x=_dm_vec(out["lam_x"]), lam_g=_dm_vec(out["lam_g"]),
+                             keepout_active=active)
                 self._prev = plan
                 # Out of reach, the L1 penalty makes the end point the closest reachable
                 # one (up to J_LL / terminal_penalty), so every converged solve is usable.
@@ -1054,6 +1087,28 @@ class PathOptimizer:
         j_ll = float(np.sum(0.5 * (pd[1:] + pd[:-1]) * np.diff(fine)))  # trapezoid, 8 N
         return self._solution(plan, t0_s, t_end, dt_out_s, status, False, j_ll, iters, tic,
                               reason, warm, n_used, pruned)
+
+    def _rti_step(self, guess, par, lbx, ubx):
+        """``rti_iterations`` SQP iterations from the shifted solution; None if not good enough.
+
+        Accepted when the iterate's KKT residual is small: primal infeasibility at most
+        ``rti_primal_tolerance_m`` and stationarity ``|grad f + J' lam_g + lam_x|_inf``
+        at most ``rti_dual_tolerance`` (module notes, "Real-time iterations").
+        Returns ``(f, w, out, status)`` like a converged IPOPT attempt.
+        """
+        x0, lam_x, lam_g = guess
+        try:
+            with interrupts.solving():
+                step = self._rti.step(x0, lam_x, lam_g, par, lbx, ubx,
+                                      self.params.rti_iterations)
+        except RuntimeError:  # CasADi evaluation errors: fall back like a failed step
+            return None
+        self.last_kkt = (step.primal, step.dual)
+        if not (step.qp_ok and step.primal <= self.params.rti_primal_tolerance_m
+                and step.dual <= self.params.rti_dual_tolerance):
+            return None
+        out = {"x": ca.DM(step.w), "lam_x": ca.DM(step.lam_x), "lam_g": ca.DM(step.lam_g)}
+        return step.f, step.w, out, "rti"
 
     def reset(self) -> None:
         """Forget the previous solution (the next call starts cold)."""
