@@ -1,8 +1,9 @@
 """``jet-mj report``: Markdown tables from result files, and the documents that hold them.
 
 :func:`render` turns the result files of ``jet-mj montecarlo`` (``summary.json``),
-``jet-mj calibrate`` (``calibration.json``), ``jet-mj study`` (``study.json``) and
-``jet-mj bench`` (``bench.json``) into Markdown tables, each followed by the
+``jet-mj calibrate`` (``calibration.json``), ``jet-mj compare-solvers``
+(``solvers.json``), ``jet-mj study`` (``study.json``) and ``jet-mj bench``
+(``bench.json``) into Markdown tables, each followed by the
 command, commit and date that produced it (the file's ``provenance`` section,
 :mod:`jet_mj.experiments.provenance`). Nothing is recomputed: the numbers are
 the file's, formatted.
@@ -64,7 +65,8 @@ def _load(path: Path) -> dict[str, Any]:
 
 
 def kind_of(doc: Mapping[str, Any]) -> str:
-    """Which command wrote ``doc``: ``montecarlo``, ``calibrate``, ``study`` or ``bench``.
+    """Which command wrote ``doc``: ``montecarlo``, ``calibrate``, ``compare-solvers``,
+    ``study`` or ``bench``.
 
     Raises
     ------
@@ -75,11 +77,14 @@ def kind_of(doc: Mapping[str, Any]) -> str:
         return "montecarlo"
     if "levels" in doc and "runs_per_level" in doc:
         return "calibrate"
+    if doc.get("comparison") == "solvers" and "paired" in doc and "gate" in doc:
+        return "compare-solvers"
     if "study" in doc:
         return "study"
     if "goals" in doc and "path_ocp" in doc:
         return "bench"
-    raise ReportError("not a summary.json, calibration.json, study.json or bench.json")
+    raise ReportError("not a summary.json, calibration.json, solvers.json, study.json or "
+                      "bench.json")
 
 
 def provenance_line(doc: Mapping[str, Any]) -> str:
@@ -144,6 +149,132 @@ def render_calibration(doc: Mapping[str, Any]) -> str:
              f"per level, root seed {doc['root_seed']}"
              + (f", {overrides}" if overrides else "") + ".")
     return "\n".join([title, "", format_table(dict(doc)), "", provenance_line(doc)]) + "\n"
+
+
+def _signed(v: Any, digits: int = 3, scale: float = 1.0) -> str:
+    return "n/a" if v is None else f"{scale * v:+.{digits}f}"
+
+
+def _ci(ci: Sequence[Any] | None, digits: int = 3, scale: float = 1.0) -> str:
+    if not ci or ci[0] is None or ci[1] is None:
+        return "[n/a]"
+    return f"[{scale * ci[0]:+.{digits}f}, {scale * ci[1]:+.{digits}f}]"
+
+
+def _verdict(holds: Any) -> str:
+    return "n/a" if holds is None else ("holds" if holds else "fails")
+
+
+def _gate_numbers(name: str, c: Mapping[str, Any], names: Sequence[str]) -> str:
+    """The numbers a gate criterion of a ``solvers.json`` was decided on, as text."""
+    new, ref = names
+    if name == "all_tracked_at_end":
+        return (f"{new} {c[f'{new}_runs']} of {c['pairs']} runs, {ref} {c[f'{ref}_runs']} "
+                f"of {c['pairs']}")
+    if name == "solver_failure_share":
+        share = "n/a" if c["share"] is None else f"{100 * c['share']:.3f} %"
+        return f"{share} ({c['solver_failures']} of {c['solver_solves']} solves)"
+    digits = 1 if name == "all_discovered_time_s_median" else 3
+    return (f"{_signed(c['difference'], digits)} {_ci(c['ci95'], digits)} "
+            f"({c['pairs']} pairs)")
+
+
+def _criteria(doc: Mapping[str, Any]) -> list[tuple[str, Mapping[str, Any]]]:
+    """The gate criteria of a ``solvers.json``, in the order of
+    :data:`jet_mj.experiments.solvers.GATE_CRITERIA` (the file's keys are sorted)."""
+    from jet_mj.experiments.solvers import GATE_CRITERIA
+
+    crit = doc["gate"]["criteria"]
+    order = [k for k in GATE_CRITERIA if k in crit] + [k for k in crit if k not in GATE_CRITERIA]
+    return [(k, crit[k]) for k in order]
+
+
+def gate_lines(doc: Mapping[str, Any]) -> list[str]:
+    """The gate of a ``solvers.json`` as plain lines: one per criterion, then the outcome."""
+    names = doc["values"]
+    lines = [f"{_verdict(c['holds']):5s}  {name}: {_gate_numbers(name, c, names)}"
+             for name, c in _criteria(doc)]
+    return [*lines, "gate: " + ("passes" if doc["gate"]["passed"] else "does not pass")]
+
+
+def render_solvers(doc: Mapping[str, Any]) -> str:
+    """The paired comparison and the gate of a ``solvers.json`` (``--table solvers``).
+
+    Parameters
+    ----------
+    doc : the ``solvers.json`` contents (:mod:`jet_mj.experiments.solvers`).
+
+    Returns
+    -------
+    Markdown: a title line, the comparison table (each side, the paired difference
+    and its 95 % interval, how it is computed), the gate table, the outcome and the
+    provenance line.
+    """
+    new, ref = doc["values"]
+    paired, solvers = doc["paired"], doc["solvers"]
+    h, t = paired["horizon_detect_rate"], paired["all_tracked_at_end"]
+    loss, med = paired["track_loss_rate_per_min"], paired["all_discovered_time_s_median"]
+    fail, fb = paired["solver_failure_share"], paired.get("path_rti_fallback_share")
+
+    def side(name: str, key: str, digits: int) -> str:
+        return _fmt(solvers.get(name, {}).get(key), digits)
+
+    def median_cell(name: str) -> str:
+        m = med.get(f"{name}_median_s")
+        if m is None:
+            return "n/a"
+        bound = " (censored: a lower bound)" if med.get(f"{name}_median_censored") else ""
+        return f"{m:.1f} s{bound}, {med[f'{name}_censored_runs']} runs censored"
+
+    def share_cell(block: Mapping[str, Any], name: str, count: str, denominator: str) -> str:
+        b = block[name]
+        share = "n/a" if b["share"] is None else f"{100 * b['share']:.3f} %"
+        return f"{share} ({b[count]} of {b[denominator]})"
+
+    rows = [
+        ["horizon detect rate", side(new, "horizon_detect_rate", 3),
+         side(ref, "horizon_detect_rate", 3), _signed(h["mean"]), _ci(h["ci95"]),
+         f"mean of per-run paired differences, t ({h['pairs']} pairs with checks)"],
+        ["runs with every OI tracked at end", f"{t[f'{new}_runs']} of {t['pairs']}",
+         f"{t[f'{ref}_runs']} of {t['pairs']}", _signed(t["mean"]), _ci(t["ci95"]),
+         "mean of paired 0/1 differences, t"],
+        ["track losses per tracked-OI minute", side(new, "track_loss_rate_per_min_mean", 3),
+         side(ref, "track_loss_rate_per_min_mean", 3), _signed(loss["mean"]),
+         _ci(loss["ci95"]), "mean of per-run paired differences, t"],
+        ["median time to find all OIs", median_cell(new), median_cell(ref),
+         _signed(med["difference"], 1), _ci(med["ci95"], 1),
+         "difference of medians, paired bootstrap; never found: censored at the duration"],
+        ["solver failures / solves", share_cell(fail, new, "solver_failures", "solver_solves"),
+         share_cell(fail, ref, "solver_failures", "solver_solves"),
+         _signed(fail["difference"], 3, 100.0) + " pp", _ci(fail["ci95"], 3, 100.0),
+         "pooled shares, Newcombe"],
+    ]
+    if fb is None:
+        rows.append(["path RTI fallbacks / path solves", "n/a", "n/a", "n/a", "[n/a]",
+                     "the runs have no path_rti_fallbacks"])
+    else:
+        d = fb["denominator"]
+        rows.append([f"path RTI fallbacks / {d}",
+                     share_cell(fb, new, "path_rti_fallbacks", d),
+                     share_cell(fb, ref, "path_rti_fallbacks", d),
+                     _signed(fb["difference"], 3, 100.0) + " pp", _ci(fb["ci95"], 3, 100.0),
+                     "pooled shares, Newcombe"])
+    errors = {name: solvers.get(name, {}).get("errors", 0) for name in (new, ref)}
+    seeds = ", ".join(str(s) for s in doc["root_seeds"])
+    title = (f"`{doc['scenario']}`, `{doc['key']}` {new} against {ref}, "
+             f"{doc['runs_per_sweep']} runs per sweep, root seeds {seeds}: "
+             f"{paired['pairs']} pairs (errors: {new} {errors[new]}, {ref} {errors[ref]}). "
+             f"Differences are {new} - {ref}, intervals 95 %; the pooled horizon rate and "
+             f"the mean loss rate of each side are over its ok runs, the other columns over "
+             f"the pairs.")
+    gate = [[c["criterion"], _gate_numbers(name, c, (new, ref)), _verdict(c["holds"])]
+            for name, c in _criteria(doc)]
+    outcome = "The gate passes." if doc["gate"]["passed"] else "The gate does not pass."
+    return "\n".join([title, "",
+                      *_table(["quantity", new, ref, f"{new} - {ref}", "95 % interval",
+                               "how"], rows), "",
+                      *_table(["criterion", "numbers", "verdict"], gate), "", outcome, "",
+                      provenance_line(doc)]) + "\n"
 
 
 def _verdicts(name: str, checks: Mapping[str, Any]) -> list[str]:
@@ -458,11 +589,12 @@ def render(paths: Sequence[str | Path], *, headline: bool = False,
     Parameters
     ----------
     paths : result files, each a ``summary.json``, ``calibration.json``,
-        ``study.json`` or ``bench.json`` (recognised by their contents).
+        ``solvers.json``, ``study.json`` or ``bench.json`` (recognised by their contents).
     headline : for a ``summary.json``, the short headline table.
     table : for a ``study.json``, one of its tables by name (``--table NAME``;
         :func:`render_study`); for a ``summary.json``, ``tracking``
-        (:func:`render_tracking`).
+        (:func:`render_tracking`); for a ``solvers.json``, ``solvers``
+        (:func:`render_solvers`, also its table without ``--table``).
 
     Returns
     -------
@@ -471,9 +603,9 @@ def render(paths: Sequence[str | Path], *, headline: bool = False,
     Raises
     ------
     ReportError
-        For a file that is missing, not JSON, or none of the four kinds, and for
-        ``table`` with a file that is neither a ``study.json`` nor a ``summary.json``
-        or has no such table.
+        For a file that is missing, not JSON, or none of the five kinds, and for
+        ``table`` with a file that is not a ``study.json``, a ``summary.json`` or a
+        ``solvers.json``, or has no such table.
     """
     parts = []
     for path in paths:
@@ -482,9 +614,11 @@ def render(paths: Sequence[str | Path], *, headline: bool = False,
             kind = kind_of(doc)
         except ReportError as exc:
             raise ReportError(f"{path}: {exc}") from None
-        if table is not None and kind not in ("study", "montecarlo"):
-            raise ReportError(f"{path}: --table applies to a study.json or a summary.json "
-                              f"only")
+        if table is not None and kind not in ("study", "montecarlo", "compare-solvers"):
+            raise ReportError(f"{path}: --table applies to a study.json, a summary.json or "
+                              f"a solvers.json only")
+        if kind == "compare-solvers" and table not in (None, "solvers"):
+            raise ReportError(f"{path}: solvers.json has no table {table!r} (has: solvers)")
         if kind == "montecarlo" and table not in (None, "tracking"):
             raise ReportError(f"{path}: summary.json has no table {table!r} (has: tracking)")
         if kind == "montecarlo" and table == "tracking":
@@ -493,6 +627,8 @@ def render(paths: Sequence[str | Path], *, headline: bool = False,
             parts.append(render_montecarlo(doc, headline=headline))
         elif kind == "calibrate":
             parts.append(render_calibration(doc))
+        elif kind == "compare-solvers":
+            parts.append(render_solvers(doc))
         elif kind == "study":
             try:
                 parts.append(render_study(doc, table=table))
