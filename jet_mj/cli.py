@@ -3,7 +3,7 @@
 Exit codes: 0 done, 2 bad input (one line on stderr naming the field or
 path; also an output folder another jet-mj process is writing into), 1 an
 internal error, 130 / 143 interrupted by SIGINT / SIGTERM (run, montecarlo,
-calibrate, study, bench; one line on stderr).
+calibrate, compare-solvers, study, bench; one line on stderr).
 """
 
 from __future__ import annotations
@@ -183,6 +183,22 @@ def build_parser() -> argparse.ArgumentParser:
                           "afresh")
     cal.add_argument("--quiet", action="store_true", help="no progress bar")
 
+    cmp = sub.add_parser("compare-solvers", help="the path-solver gate: paired sweeps of "
+                         "planner.path_solver rti and ipopt -> DIR/solvers.json, solvers.png")
+    cmp.add_argument("scenario", help="a bundled scenario name or a TOML file")
+    cmp.add_argument("--runs", type=_non_negative_int, required=True,
+                     help="runs per sweep (per solver and root seed)")
+    cmp.add_argument("--seed", dest="seeds", type=_non_negative_int, action="append",
+                     metavar="S", help="root seed of a pair of sweeps (repeat for several; "
+                                       "default 0 and 1)")
+    cmp.add_argument("--duration", type=_positive_float, help="simulated seconds per run")
+    cmp.add_argument("--workers", type=_non_negative_int, default=1, help="parallel episodes")
+    cmp.add_argument("--set", dest="overrides", action="append", default=[],
+                     metavar="KEY=VALUE", help="override a scenario field in every run")
+    cmp.add_argument("--out", required=True, help="output folder (DIR/<solver>-seed<S>/ are "
+                     "sweeps, resumed as montecarlo resumes)")
+    cmp.add_argument("--quiet", action="store_true", help="no progress bar")
+
     study = sub.add_parser("study", help="one of the paper's studies -> DIR/study.json + figures")
     study.add_argument("name", choices=("control-authority", "multi", "covariance"))
     study.add_argument("--out", required=True, help="output folder")
@@ -198,13 +214,14 @@ def build_parser() -> argparse.ArgumentParser:
     val.add_argument("--out", required=True, help="output folder")
 
     rep = sub.add_parser("report", help="Markdown tables from summary.json, calibration.json, "
-                         "study.json or bench.json files")
-    rep.add_argument("files", nargs="+", metavar="FILE", help="result files (any of the four)")
+                         "solvers.json, study.json or bench.json files")
+    rep.add_argument("files", nargs="+", metavar="FILE", help="result files (any of the five)")
     rep.add_argument("--headline", action="store_true",
                      help="for a summary.json: the short headline table")
     rep.add_argument("--table", metavar="NAME",
                      help="for a summary.json: tracking (GOSPA, OSPA, SIAP, identity "
-                          "switches per planner); for a study.json: only this table "
+                          "switches per planner); for a solvers.json: solvers (the paired "
+                          "comparison and the gate); for a study.json: only this table "
                           "(covariance: paper, bounds, calibration; control-authority: "
                           "seeds, steps, seed-0, riding; multi: summary)")
 
@@ -477,6 +494,37 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_compare_solvers(args: argparse.Namespace) -> int:
+    from jet_mj.experiments.solvers import (
+        DEFAULT_SEEDS,
+        SOLVERS_FILE,
+        SOLVERS_PNG,
+        run_compare_solvers,
+    )
+    from jet_mj.report import gate_lines
+
+    overrides = list(args.overrides)
+    if args.duration is not None:
+        overrides.append(f"duration_s={args.duration}")
+    out = _writable_out(args.out)
+    bar = _RunBar("compare-solvers", args.quiet)
+    from jet_mj.output_folder import locked
+
+    with locked(out):  # one comparison per folder at a time
+        try:
+            doc = run_compare_solvers(args.scenario, runs=args.runs, out_dir=out,
+                                      seeds=args.seeds or list(DEFAULT_SEEDS),
+                                      workers=args.workers, overrides=overrides,
+                                      progress=bar.update,
+                                      command=getattr(args, "command_line", None))
+        finally:
+            bar.close()
+    print("\n".join(gate_lines(doc)))
+    print(f"{out}/{SOLVERS_FILE}")
+    print(f"{out}/{SOLVERS_PNG}")
+    return EXIT_OK
+
+
 def _cmd_study(args: argparse.Namespace) -> int:
     out = _writable_out(args.out)
     from jet_mj.experiments.studies import run_study
@@ -533,14 +581,14 @@ def _cmd_validate_physics(args: argparse.Namespace) -> int:
 
 
 COMMANDS = {"scenarios": _cmd_scenarios, "run": _cmd_run, "montecarlo": _cmd_montecarlo,
-            "calibrate": _cmd_calibrate,
+            "calibrate": _cmd_calibrate, "compare-solvers": _cmd_compare_solvers,
             "study": _cmd_study, "bench": _cmd_bench, "report": _cmd_report,
             "validate-physics": _cmd_validate_physics, "plot": _cmd_plot}
 
 
 #: The commands that end on SIGINT and SIGTERM with exit 130 and 143
 #: (:mod:`jet_mj.interrupts`); the others keep Python's default handling.
-INTERRUPTIBLE = ("run", "montecarlo", "calibrate", "study", "bench")
+INTERRUPTIBLE = ("run", "montecarlo", "calibrate", "compare-solvers", "study", "bench")
 
 
 def _interrupted(exc: BaseException) -> int:
