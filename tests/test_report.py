@@ -318,7 +318,8 @@ def test_a_table_is_chosen_in_the_marker_and_on_the_command_line(tmp_path: Path,
     assert "no table 'bogus' (has: summary)" in capsys.readouterr().err
     with pytest.raises(ReportError, match="summary.json has no table 'summary'"):
         render([tmp_path / "summary.json"], table="summary")
-    with pytest.raises(ReportError, match="applies to a study.json or a summary.json only"):
+    with pytest.raises(ReportError,
+                       match="applies to a study.json, a summary.json or a solvers.json only"):
         render([_write(tmp_path, "calibration.json", CALIBRATION)], table="tracking")
 
 
