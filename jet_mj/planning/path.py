@@ -1103,7 +1103,6 @@ class PathOptimizer:
                                       self.params.rti_iterations)
         except RuntimeError:  # CasADi evaluation errors: fall back like a failed step
             return None
-        self.last_kkt = (step.primal, step.dual)
         if not (step.qp_ok and step.primal <= self.params.rti_primal_tolerance_m
                 and step.dual <= self.params.rti_dual_tolerance):
             return None
