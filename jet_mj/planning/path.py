@@ -200,8 +200,10 @@ time ``t0 + T`` are the same and ``t0`` has advanced inside the old horizon.
 The previous primal solution (states resampled along the old arcs, each new
 interval taking the old control at its midpoint) and its multipliers are then
 shifted onto the new knots and IPOPT starts from them
-(``warm_start_init_point``). Otherwise the initial guess is the
-turn-then-drive path below.
+(``warm_start_init_point``), or, with ``solver = "rti"``, real-time
+iterations start from them (:mod:`jet_mj.planning.rti`; a call whose keep-out
+discs changed goes to IPOPT, since its active set is new). Otherwise the
+initial guess is the turn-then-drive path below.
 
 A failed solve never raises. In order it returns the rest of the previous
 usable trajectory (continuations only: its goal is still the goal), else a
@@ -242,7 +244,7 @@ from jet_mj import interrupts
 from jet_mj.codegen import compile_functions, settings
 from jet_mj.gaussians import GaussianMixture, det, inv
 from jet_mj.planning.build_cache import BuildCache, array_key
-from jet_mj.planning.rti import RealTimeIteration
+from jet_mj.planning.rti import BufferCall, RealTimeIteration, RtiStep
 from jet_mj.sensing.detector import DetectionModel
 
 __all__ = ["PathOptimizer", "PathParams", "PathSolution", "PathStats"]
@@ -261,8 +263,11 @@ class PathParams:
     omega_weight : ``rho_omega`` on ``int omega^2 dt``, s^2 / rad^2 (``J_LL`` is in s).
     accel_weight : ``rho_a`` on ``int v'^2 dt``, s^4 / m^2.
     angular_accel_weight : ``rho_alpha`` on ``int omega'^2 dt``, s^4 / rad^2.
-    solver : NLP solver; only ``"ipopt"`` (Fatrop was measured and is slower here, see the
-        module notes).
+    solver : ``"rti"`` (the default): a continuation call takes ``rti_iterations`` real-time
+        iterations from the shifted previous solution (:mod:`jet_mj.planning.rti`), and
+        IPOPT solves cold starts, calls whose keep-out discs changed, and steps whose KKT
+        residual stays above the thresholds below; ``"ipopt"``: IPOPT on every call
+        (Fatrop was measured and is slower here, see the module notes).
     max_iter : iteration limit of the NLP solver.
     tolerance : NLP convergence tolerance (IPOPT ``tol``; ``acceptable_tol`` is 100 times it).
     constraint_tolerance_m : allowed violation of the dynamics, metres / radians; a solution
@@ -288,6 +293,15 @@ class PathParams:
         second between stages, and the first stage starts from the measured rates
         (``solve(start_wheel_rates_rad_s=...)``), rad/s^2 (module notes, "Acceleration
         limit"). ``None`` (the default) is the paper's kinematic unicycle.
+    rti_iterations : at most this many full SQP steps per real-time iteration; it stops
+        once the KKT thresholds below hold.
+    rti_primal_tolerance_m : a real-time iteration is kept when its worst constraint
+        violation is at most this, metres (radians for headings) ...
+    rti_dual_tolerance : ... and its stationarity residual ``|grad f + J' lambda|_inf`` at
+        most this (``f`` in seconds; the gradient is per rad/s of wheel rate or per metre);
+        otherwise IPOPT solves the step (``PathStats.rti_fallbacks``).
+    rti_hessian_margin : smallest eigenvalue of the condensed QP's Hessian (its negative
+        and small eigenvalues are clipped to this).
     lateral_accel_max_m_s2 : if set, every stage keeps ``|v omega|``, the centripetal
         acceleration, at most this, m/s^2 (module notes, "Acceleration limit"); ``None``
         (the default) leaves turns limited by the wheel rates only.
@@ -314,7 +328,7 @@ class PathParams:
     keepout_bodies: int = 2
     wheel_accel_max_rad_s2: float | None = None
     lateral_accel_max_m_s2: float | None = None
-    rti_iterations: int = 2
+    rti_iterations: int = 4
     rti_primal_tolerance_m: float = 1e-3
     rti_dual_tolerance: float = 1e-2
     rti_hessian_margin: float = 1e-5
@@ -326,7 +340,7 @@ class PathParams:
                                       and math.isfinite(a) and a > 0):
                 raise ValueError(f"PathParams.{name} = {a!r}: must be None or a positive "
                                  "number")
-        for name in ("n_knots", "max_components", "max_iter"):
+        for name in ("n_knots", "max_components", "max_iter", "rti_iterations"):
             value = getattr(self, name)
             if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
                 raise ValueError(f"PathParams.{name} = {value!r}: must be a positive integer")
@@ -342,7 +356,8 @@ class PathParams:
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"PathParams.{name} = {value!r}: must be a finite number >= 0")
         for name in ("tolerance", "constraint_tolerance_m", "terminal_penalty",
-                     "terminal_tolerance_m", "relaxed_tolerance_m"):
+                     "terminal_tolerance_m", "relaxed_tolerance_m", "rti_primal_tolerance_m",
+                     "rti_dual_tolerance", "rti_hessian_margin"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise ValueError(f"PathParams.{name} = {value!r}: must be positive")
@@ -399,6 +414,9 @@ class PathSolution:
 class PathStats:
     """Counters over the life of a :class:`PathOptimizer` (mutable on purpose).
 
+    ``rti_steps`` counts continuation calls answered by real-time iterations and
+    ``rti_fallbacks`` those whose iterations missed the KKT thresholds, so IPOPT solved
+    them from the same warm start (``solver = "rti"`` only).
     ``solves`` counts calls; each ends as one of ``successes``, ``relaxed``,
     ``retargeted`` or ``failures`` (the NLP did not deliver: solver failure, forced
     failure, exception), and each failure as exactly one of ``fallback_previous``
@@ -553,6 +571,7 @@ class PathOptimizer:
         self._rti = RealTimeIteration(self._jac_fg, self._hess_lag, lbg=self._lbg,
                                       ubg=self._ubg, margin=params.rti_hessian_margin,
                                       **self._rti_structure)
+        self._j_ll = BufferCall(self._j_fn)
 
     # -- NLP construction (once) -----------------------------------------------
 
@@ -994,9 +1013,7 @@ class PathOptimizer:
                                                             self._v_max, self._omega_max),
                                                  goal), 0.0, 0.0))
                 solver = self._solver_cold
-            # Arguments shared by the attempts (and J_LL below) are converted to DM once.
-            par_dm, lbx_dm, ubx_dm = ca.DM(par), ca.DM(lbx), ca.DM(ubx)
-            attempts: list = [(solver, par_dm, *g) for g in guesses]
+            attempts: list = [(solver, None, *g) for g in guesses]  # None: par itself
             keep = par[self._par_keep:].reshape(-1, 5)
             if np.any(keep[:, 4] > 0):
                 # An OI driving at a robot that cannot reverse can make the keep-out
@@ -1008,12 +1025,14 @@ class PathOptimizer:
                 attempts.append("limits")
             best = None
             if rti:
-                best = self._rti_step(guesses[0], par, lbx, ubx)
-                if best is None:
+                step = self._rti_step(guesses[0], par, lbx, ubx)
+                if step is None:
                     self.stats.rti_fallbacks += 1  # to IPOPT from the same warm start
                 else:
                     self.stats.rti_steps += 1
-                    iters += self.params.rti_iterations
+                    iters += step.iterations
+                    best = (step.f, step.w, step.lam_x, step.lam_g, "rti")
+            dms = None  # the arguments shared by the IPOPT attempts, as DM, once
             for k_try, attempt in enumerate(attempts):
                 if best is not None and (rti or k_try >= len(guesses)):
                     break  # the fuller problem was feasible
@@ -1029,6 +1048,11 @@ class PathOptimizer:
                         straight = self._straight(start, goal, time_to_go_s)
                     attempt = (self._solver_cold, ca.DM(inert), straight, 0.0, 0.0)
                 solver, par_try, x0, lam_x, lam_g = attempt
+                if dms is None:
+                    dms = ca.DM(par), ca.DM(lbx), ca.DM(ubx)
+                par_dm, lbx_dm, ubx_dm = dms
+                if par_try is None:
+                    par_try = par_dm
                 try:
                     # A signal during the solve is raised here, never counted as a failure.
                     with interrupts.solving():
@@ -1046,15 +1070,15 @@ class PathOptimizer:
                 if ok:
                     f_opt = float(out["f"])
                     if best is None or f_opt < best[0]:
-                        best = (f_opt, w_opt, out, status)
+                        best = (f_opt, w_opt, _dm_vec(out["lam_x"]), _dm_vec(out["lam_g"]),
+                                status)
                 elif best is None:
                     reason = status
             if best is not None:
-                _, w_opt, out, reason = best
+                _, w_opt, lam_x_opt, lam_g_opt, reason = best
                 xs, us = self._unpack_w(w_opt)
                 plan = _Plan(t0_s=t0_s, h_s=h, states=xs, controls=us, goal_xy=goal.copy(),
-                             lam_x=_dm_vec(out["lam_x"]), lam_g=_dm_vec(out["lam_g"]),
-                             keepout_active=active)
+                             lam_x=lam_x_opt, lam_g=lam_g_opt, keepout_active=active)
                 self._prev = plan
                 # Out of reach, the L1 penalty makes the end point the closest reachable
                 # one (up to J_LL / terminal_penalty), so every converged solve is usable.
@@ -1068,7 +1092,7 @@ class PathOptimizer:
                 else:
                     status = "retargeted"
                     self.stats.retargeted += 1
-                j_ll = float(self._j_fn(out["x"], par_dm))
+                j_ll = float(self._j_ll(w_opt, par)[0][0])
                 return self._solution(plan, t0_s, t_end, dt_out_s, status, status == "solved",
                                       j_ll, iters, tic, reason, warm, n_used, pruned)
 
@@ -1088,26 +1112,27 @@ class PathOptimizer:
         return self._solution(plan, t0_s, t_end, dt_out_s, status, False, j_ll, iters, tic,
                               reason, warm, n_used, pruned)
 
-    def _rti_step(self, guess, par, lbx, ubx):
+    def _rti_step(self, guess, par, lbx, ubx) -> RtiStep | None:
         """``rti_iterations`` SQP iterations from the shifted solution; None if not good enough.
 
-        Accepted when the iterate's KKT residual is small: primal infeasibility at most
-        ``rti_primal_tolerance_m`` and stationarity ``|grad f + J' lam_g + lam_x|_inf``
-        at most ``rti_dual_tolerance`` (module notes, "Real-time iterations").
-        Returns ``(f, w, out, status)`` like a converged IPOPT attempt.
+        Accepted when every QP solved and the iterate's KKT residual is small: primal
+        infeasibility at most ``rti_primal_tolerance_m`` and stationarity
+        ``|grad f + J' lam_g + lam_x|_inf`` at most ``rti_dual_tolerance``
+        (:mod:`jet_mj.planning.rti`).
         """
         x0, lam_x, lam_g = guess
         try:
             with interrupts.solving():
                 step = self._rti.step(x0, lam_x, lam_g, par, lbx, ubx,
-                                      self.params.rti_iterations)
+                                      self.params.rti_iterations,
+                                      primal_tol=self.params.rti_primal_tolerance_m,
+                                      dual_tol=self.params.rti_dual_tolerance)
         except RuntimeError:  # CasADi evaluation errors: fall back like a failed step
             return None
         if not (step.qp_ok and step.primal <= self.params.rti_primal_tolerance_m
                 and step.dual <= self.params.rti_dual_tolerance):
             return None
-        out = {"x": ca.DM(step.w), "lam_x": ca.DM(step.lam_x), "lam_g": ca.DM(step.lam_g)}
-        return step.f, step.w, out, "rti"
+        return step
 
     def reset(self) -> None:
         """Forget the previous solution (the next call starts cold)."""

@@ -51,10 +51,10 @@ import numpy as np
 from scipy.linalg import solve_triangular
 from threadpoolctl import threadpool_limits
 
-__all__ = ["RealTimeIteration", "RtiStep"]
+__all__ = ["BufferCall", "RealTimeIteration", "RtiStep"]
 
 
-class _BufferCall:
+class BufferCall:
     """A CasADi function called on NumPy buffers (no DM conversions, tens of microseconds).
 
     Inputs and outputs are the functions' nonzeros, column-major for dense matrices.
@@ -100,6 +100,7 @@ class RtiStep:
     primal : worst violation of a bound or constraint at ``w``.
     dual : ``|grad f + J' lam_g + lam_x|_inf`` over the variables that are not fixed.
     qp_ok : every QP of the step solved.
+    iterations : SQP steps taken.
     """
 
     w: np.ndarray
@@ -109,6 +110,7 @@ class RtiStep:
     primal: float
     dual: float
     qp_ok: bool
+    iterations: int
 
 
 _BLAS_LIMITED = False
@@ -162,7 +164,7 @@ class RealTimeIteration:
                  states: np.ndarray, dynamics: np.ndarray, lbg: np.ndarray, ubg: np.ndarray,
                  margin: float) -> None:
         single_threaded_blas()
-        self._jac_fg, self._hess = _BufferCall(jac_fg), _BufferCall(hess_lag)
+        self._jac_fg, self._hess = BufferCall(jac_fg), BufferCall(hess_lag)
         self._jac_sp = _dense(jac_fg, 3)
         self._hess_sp = _dense(hess_lag, 0)
         nw = jac_fg.size1_in(0)
@@ -191,21 +193,34 @@ class RealTimeIteration:
             qp = ca.conic("path_rti_qp", "qpoases",
                           {"h": ca.Sparsity.dense(nu, nu), "a": ca.Sparsity.dense(na, nu)},
                           {"printLevel": "none", "error_on_fail": False})
-            self._qp = _BufferCall(qp)
+            self._qp = BufferCall(qp)
         self._qp_in = {k: qp.index_in(k) for k in ("h", "g", "a", "lba", "uba", "lbx", "ubx")}
         self._qp_out = {k: qp.index_out(k) for k in ("x", "lam_a", "lam_x")}
 
     def step(self, w: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray, par: np.ndarray,
-             lbx: np.ndarray, ubx: np.ndarray, iterations: int) -> RtiStep:
-        """``iterations`` full SQP steps from ``(w, lam_x, lam_g)``."""
+             lbx: np.ndarray, ubx: np.ndarray, iterations: int, *, primal_tol: float = 0.0,
+             dual_tol: float = 0.0) -> RtiStep:
+        """Full SQP steps from ``(w, lam_x, lam_g)``: at most ``iterations``, fewer once the
+        KKT residual is at most ``primal_tol`` and ``dual_tol`` (0: always ``iterations``)."""
         w = np.clip(np.asarray(w, dtype=float), lbx, ubx)
         lam_x, lam_g = np.asarray(lam_x, dtype=float), np.asarray(lam_g, dtype=float)
         f, grad, g, jac = self._eval(w, par)
-        qp_ok = True
-        for _ in range(iterations):
+        qp_ok, done = True, 0
+        while done < iterations:
             w, lam_x, lam_g, ok = self._sqp_step(w, lam_g, par, lbx, ubx, grad, g, jac)
             qp_ok &= ok
+            done += 1
             f, grad, g, jac = self._eval(w, par)
+            lam_x, primal, dual = self._residual(w, lam_x, lam_g, lbx, ubx, grad, g, jac)
+            if qp_ok and primal <= primal_tol and dual <= dual_tol:
+                break
+        if done == 0:
+            lam_x, primal, dual = self._residual(w, lam_x, lam_g, lbx, ubx, grad, g, jac)
+        return RtiStep(w=w, lam_x=lam_x, lam_g=lam_g, f=f, primal=primal, dual=dual,
+                       qp_ok=qp_ok, iterations=done)
+
+    def _residual(self, w, lam_x, lam_g, lbx, ubx, grad, g, jac):
+        """``lam_x`` with the fixed variables' entries, and the primal and dual residuals."""
         # The fixed variables' multipliers are free: they absorb their stationarity rows.
         r = grad + jac.T @ lam_g
         lam_x = lam_x.copy()
@@ -215,8 +230,7 @@ class RealTimeIteration:
                            (g - self._ubg).max()))
         if not (np.isfinite(w).all() and np.isfinite(g).all() and np.isfinite(dual)):
             primal = dual = float("inf")
-        return RtiStep(w=w, lam_x=lam_x, lam_g=lam_g, f=f, primal=primal, dual=dual,
-                       qp_ok=qp_ok)
+        return lam_x, primal, dual
 
     def _eval(self, w: np.ndarray, par: np.ndarray):
         f, grad, g, nz = self._jac_fg(w, par)
