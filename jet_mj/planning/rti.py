@@ -259,6 +259,13 @@ class RealTimeIteration:
             self._new_qp()
         return (*out, ok)
 
+    def _convexified(self, h: np.ndarray) -> np.ndarray:
+        """``h`` with its eigenvalues clipped at ``margin`` (on the episodes' problems the
+        condensed Hessian is never positive definite to that margin, so no cheaper test
+        comes first)."""
+        evals, evecs = np.linalg.eigh(h)
+        return (evecs * np.maximum(evals, self._margin)) @ evecs.T
+
     def _sqp_step(self, w, lam_g, par, lbx, ubx, grad, g, jac):
         s, u, d, o, fx = self._s, self._u, self._d, self._o, self._fixed
         h = self._hessian(w, par, lam_g)
@@ -278,8 +285,7 @@ class RealTimeIteration:
         hm = h @ mat
         h_red = mat.T @ hm
         g_red = mat.T @ (grad + h @ off)
-        evals, evecs = np.linalg.eigh(0.5 * (h_red + h_red.T))
-        h_red = (evecs * np.maximum(evals, self._margin)) @ evecs.T
+        h_red = self._convexified(0.5 * (h_red + h_red.T))
         j_o = jac[o]
         a = np.vstack([j_o @ mat, mat[s]])
         base = np.concatenate([g[o] + j_o @ off, w[s] + off[s]])
