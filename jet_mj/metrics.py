@@ -183,6 +183,8 @@ METRICS: tuple[Metric, ...] = (
            description="path solves re-run without the dynamic (wheel-acceleration and "
                        "lateral) limits, and the keep-out, because the problem stayed "
                        "infeasible without the keep-out; 0 without a path OCP"),
+    Metric(name="path_solves", unit="count",
+           description="path OCP solves (every robot, every dt); 0 without a path OCP"),
     Metric(name="path_rti_steps", unit="count",
            description="path solves answered by real-time iterations (planner.path_solver = "
                        "rti); 0 with ipopt or without a path OCP"),
@@ -267,7 +269,7 @@ DIGEST_KEY = "digest"
 #: The path OCP's health counters. The bench's reference digests
 #: (``jet_mj.bench.REFERENCE_DIGESTS``) are taken over the metrics without them.
 PATH_HEALTH_METRICS = ("path_goal_retargets", "path_keepout_dropped", "path_limits_dropped",
-                       "path_rti_steps", "path_rti_fallbacks")
+                       "path_solves", "path_rti_steps", "path_rti_fallbacks")
 # Metrics added after files were first written: a metrics.json may lack them.
 #: The field's tracking metrics (jet_mj.tracking_metrics), which the bench's reference
 #: digests cover as well (see jet_mj.bench.REFERENCE_DIGESTS).
@@ -584,6 +586,7 @@ class EpisodeMetrics:
             "path_goal_retargets": int(planner_summary.get("goal_retargets", 0)),
             "path_keepout_dropped": int(planner_summary.get("keepout_dropped", 0)),
             "path_limits_dropped": int(planner_summary.get("limits_dropped", 0)),
+            "path_solves": int(planner_summary.get("path_solves", 0)),
             "path_rti_steps": int(planner_summary.get("path_rti_steps", 0)),
             "path_rti_fallbacks": int(planner_summary.get("path_rti_fallbacks", 0)),
             "untracked_components_mean": (float(np.mean(self._components))

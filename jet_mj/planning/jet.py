@@ -293,6 +293,7 @@ class JetPlanner:
             "goal_retargets": float(sum(p.retargeted for p in path_stats)),
             "keepout_dropped": float(sum(p.keepout_dropped for p in path_stats)),
             "limits_dropped": float(sum(p.limits_dropped for p in path_stats)),
+            "path_solves": float(path_solves),
             "path_rti_steps": float(sum(p.rti_steps for p in path_stats)),
             "path_rti_fallbacks": float(sum(p.rti_fallbacks for p in path_stats)),
             "forced_failures": float(self._nbv_forced
