@@ -72,46 +72,29 @@ def test_rti_steps_follow_the_converged_optimum() -> None:
 
 def test_accepted_steps_meet_the_kkt_thresholds() -> None:
     params = PathParams()
-    opt = PathOptimizer(params, LIMITS, RING)
-    seen = []
-    step = opt._rti.step
-
-    def spy(*args, **kwargs):
-        out = step(*args, **kwargs)
-        seen.append(out)
-        return out
-
-    opt._rti.step = spy
-    for kw in _calls():
-        sol = opt.solve(**kw)
-        if sol.solver_status == "rti":
-            last = seen[-1]
-            assert last.qp_ok
-            assert last.primal <= params.rti_primal_tolerance_m
-            assert last.dual <= params.rti_dual_tolerance
-    assert len(seen) == opt.stats.rti_steps + opt.stats.rti_fallbacks
+    _, sols = _run(params, _calls())
+    tried = [s for s in sols if s.rti_residual is not None]
+    assert len(tried) == len(sols) - 1  # every continuation tried real-time iterations
+    for sol in tried:
+        primal, dual = sol.rti_residual
+        kept = primal <= params.rti_primal_tolerance_m and dual <= params.rti_dual_tolerance
+        assert (sol.solver_status == "rti") == kept
 
 
-def test_repeated_iterations_converge_to_the_kkt_point() -> None:
+def test_more_iterations_converge_to_the_kkt_point() -> None:
     """Full SQP steps from one warm start: eight take the KKT residual below IPOPT's
     constraint tolerance (the clipped Hessian makes the rate linear, not quadratic)."""
-    opt = PathOptimizer(PathParams(), LIMITS, RING)
-    captured = []
-    step = opt._rti.step
-
-    def spy(*args, **kwargs):
-        captured.append(args)
-        return step(*args, **kwargs)
-
-    opt._rti.step = spy
-    for kw in _calls(steps=3):
-        opt.solve(**kw)
-    w, lam_x, lam_g, par, lbx, ubx, _ = captured[-1]
-    residuals = [step(w, lam_x, lam_g, par, lbx, ubx, k) for k in (1, 2, 8)]
-    assert residuals[-1].primal <= PathParams().constraint_tolerance_m
-    assert residuals[-1].dual <= 1e-6
-    assert residuals[-1].primal <= residuals[0].primal
-    assert residuals[-1].dual <= residuals[0].dual
+    calls = _calls(steps=3)
+    residuals = {}
+    for k in (1, 8):
+        # Thresholds no step meets: every call runs all k iterations (then IPOPT), so
+        # both optimisers see the same warm starts.
+        params = PathParams(rti_iterations=k, rti_primal_tolerance_m=1e-300,
+                            rti_dual_tolerance=1e-300)
+        residuals[k] = _run(params, calls)[1][2].rti_residual
+    assert residuals[8][0] <= PathParams().constraint_tolerance_m
+    assert residuals[8][1] <= 1e-6
+    assert residuals[8][0] <= residuals[1][0] and residuals[8][1] <= residuals[1][1]
 
 
 def test_a_step_that_misses_the_thresholds_falls_back_to_ipopt_exactly() -> None:

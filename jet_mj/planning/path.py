@@ -394,6 +394,8 @@ class PathSolution:
     knot_states : (N + 1, 3) knot poses (theta unwrapped) of the plan behind ``reference``;
         for ``"fallback_previous"`` those of the previous plan, on its own knot times.
     knot_controls : (N, 2) piecewise-constant ``(v m/s, omega rad/s)`` per interval.
+    rti_residual : ``(primal, dual)`` KKT residual after the call's real-time iterations,
+        kept or not (``solver_status == "rti"`` when kept); ``None`` when none ran.
     """
 
     reference: Reference
@@ -408,6 +410,7 @@ class PathSolution:
     pruned_bound_s: float
     knot_states: np.ndarray
     knot_controls: np.ndarray
+    rti_residual: tuple[float, float] | None = None
 
 
 @dataclass(kw_only=True)
@@ -991,7 +994,7 @@ class PathOptimizer:
             self.stats.forced_failures += 1
         else:
             reason = None
-        warm, iters = False, 0
+        warm, iters, rti_residual = False, 0, None
         if reason is None:
             lbx, ubx = self._bounds(start, goal, arena_bounds_m)
             straight = None  # the turn-then-drive guess, built when a cold attempt needs it
@@ -1026,7 +1029,9 @@ class PathOptimizer:
             best = None
             if rti:
                 step = self._rti_step(guesses[0], par, lbx, ubx)
-                if step is None:
+                if step is not None:
+                    rti_residual = (step.primal, step.dual)
+                if step is None or not self._rti_accepts(step):
                     self.stats.rti_fallbacks += 1  # to IPOPT from the same warm start
                 else:
                     self.stats.rti_steps += 1
@@ -1094,7 +1099,8 @@ class PathOptimizer:
                     self.stats.retargeted += 1
                 j_ll = float(self._j_ll(w_opt, par)[0][0])
                 return self._solution(plan, t0_s, t_end, dt_out_s, status, status == "solved",
-                                      j_ll, iters, tic, reason, warm, n_used, pruned)
+                                      j_ll, iters, tic, reason, warm, n_used, pruned,
+                                      rti_residual)
 
         self.stats.failures += 1
         if cont is not None:
@@ -1110,16 +1116,11 @@ class PathOptimizer:
         pd = np.asarray(self._prob_fb(_sample_plan(plan, fine)[:, :3], par)).ravel()
         j_ll = float(np.sum(0.5 * (pd[1:] + pd[:-1]) * np.diff(fine)))  # trapezoid, 8 N
         return self._solution(plan, t0_s, t_end, dt_out_s, status, False, j_ll, iters, tic,
-                              reason, warm, n_used, pruned)
+                              reason, warm, n_used, pruned, rti_residual)
 
     def _rti_step(self, guess, par, lbx, ubx) -> RtiStep | None:
-        """``rti_iterations`` SQP iterations from the shifted solution; None if not good enough.
-
-        Accepted when every QP solved and the iterate's KKT residual is small: primal
-        infeasibility at most ``rti_primal_tolerance_m`` and stationarity
-        ``|grad f + J' lam_g + lam_x|_inf`` at most ``rti_dual_tolerance``
-        (:mod:`jet_mj.planning.rti`).
-        """
+        """At most ``rti_iterations`` SQP iterations from the shifted solution (None when
+        CasADi raised)."""
         x0, lam_x, lam_g = guess
         try:
             with interrupts.solving():
@@ -1129,10 +1130,14 @@ class PathOptimizer:
                                       dual_tol=self.params.rti_dual_tolerance)
         except RuntimeError:  # CasADi evaluation errors: fall back like a failed step
             return None
-        if not (step.qp_ok and step.primal <= self.params.rti_primal_tolerance_m
-                and step.dual <= self.params.rti_dual_tolerance):
-            return None
         return step
+
+    def _rti_accepts(self, step: RtiStep) -> bool:
+        """Every QP solved and the KKT residual is small: primal infeasibility at most
+        ``rti_primal_tolerance_m``, stationarity ``|grad f + J' lam_g + lam_x|_inf`` at most
+        ``rti_dual_tolerance`` (:mod:`jet_mj.planning.rti`)."""
+        return bool(step.qp_ok and step.primal <= self.params.rti_primal_tolerance_m
+                    and step.dual <= self.params.rti_dual_tolerance)
 
     def reset(self) -> None:
         """Forget the previous solution (the next call starts cold)."""
@@ -1371,7 +1376,7 @@ class PathOptimizer:
         return w0, lam_x, lam_g
 
     def _solution(self, plan, t0_s, t_end, dt_out_s, status, success, j_ll, iters, tic,
-                  reason, warm, n_used, pruned) -> PathSolution:
+                  reason, warm, n_used, pruned, rti_residual) -> PathSolution:
         times = _out_times(t0_s, t_end, dt_out_s)
         states = _sample_plan(plan, times)
         states[:, 2] = wrap_angle(states[:, 2])
@@ -1380,7 +1385,7 @@ class PathOptimizer:
             objective=j_ll, iterations=iters, solve_ms=1e3 * (time.perf_counter() - tic),
             solver_status=reason, warm_started=warm, n_components=n_used,
             pruned_bound_s=pruned, knot_states=plan.states.copy(),
-            knot_controls=plan.controls.copy())
+            knot_controls=plan.controls.copy(), rti_residual=rti_residual)
 
 
 def _dm_vec(x: ca.DM) -> np.ndarray:
