@@ -558,7 +558,7 @@ def _fmt(v: Any, digits: int = 3) -> str:
 
 
 def render_bench(doc: Mapping[str, Any]) -> str:
-    """The speed goals of a ``bench.json``, then every figure as ``jet-mj bench`` prints it.
+    """The goals of a ``bench.json``, then every figure as ``jet-mj bench`` prints it.
 
     Returns
     -------
@@ -567,15 +567,17 @@ def render_bench(doc: Mapping[str, Any]) -> str:
     block, and the provenance line.
     """
     from jet_mj.bench import format_table
+    from jet_mj.bench_goals import format_value
 
     rows = []
     for g in doc["goals"].values():
         passed = g.get("pass")
-        rows.append([g["description"], _fmt(g.get("value"), 2), f"{g['op']} {g['threshold']:g}",
+        rows.append([g["description"], format_value(g.get("value")),
+                     f"{g['op']} {g['threshold']:g}",
                      "n/a" if passed is None else ("met" if passed else "not met")])
     met = sum(1 for g in doc["goals"].values() if g.get("pass"))
     env = f"{doc.get('cpu', 'unknown CPU')}, {doc.get('cpu_count', '?')} cores"
-    title = (f"Speed goals, {env}" + (" (quick)" if doc.get("quick") else "")
+    title = (f"Goals, {env}" + (" (quick)" if doc.get("quick") else "")
              + f": {met} of {len(rows)} met.")
     return "\n".join([title, "", *_table(["goal", "measured", "goal value", "verdict"], rows),
                       "", "```", format_table(dict(doc)).rstrip("\n"), "```", "",
