@@ -4,10 +4,14 @@ Five measurements, all with :func:`time.perf_counter` (wall time; medians are
 the headline figures). The machine this was written on has 2 cores shared
 with other jobs, so every figure carries the load average seen while it ran.
 
-1. **Low-level path OCP against DRAKE + SNOPT** (``path_ocp``). The same
-   receding-horizon sequence of problems is solved by
-   :class:`~jet_mj.planning.path.PathOptimizer` (CasADi + IPOPT, warm-started
-   from its shifted primal-dual solution) and by :class:`DrakePathOCP`, a
+1. **Low-level path OCP: RTI, IPOPT and DRAKE + SNOPT** (``path_ocp``). The
+   same receding-horizon sequence of problems is solved by
+   :class:`~jet_mj.planning.path.PathOptimizer` at JET's default (real-time
+   iterations from the shifted primal-dual solution, IPOPT for cold starts and
+   for steps that miss the KKT thresholds; the headline ``median_ms``), by an
+   IPOPT twin (``solver = "ipopt"``, a converged solve of every call:
+   ``ipopt_median_ms``, ``rti_over_ipopt_median`` and the objective gap
+   ``objective_gap``) and by :class:`DrakePathOCP`, a
    pydrake ``MathematicalProgram`` of the identical transcription solved by
    SNOPT (warm-started from its own shifted primal solution; Drake passes no
    multipliers to SNOPT). "Identical" means: the same decision vector (per
@@ -47,9 +51,9 @@ with other jobs, so every figure carries the load average seen while it ran.
    sensing, estimation and planning; without recorders, with the Rerun
    recorder, and with the video recorder; once more with the path OCP's
    derivative functions interpreted instead of compiled (:mod:`jet_mj.codegen`).
-   Every run's metrics digest is checked against the pre-optimisation run
-   (``episode.results_unchanged``, :data:`REFERENCE_DIGESTS`); these episodes
-   run in that run's configuration (:data:`REFERENCE_OVERRIDES`).
+   The episodes run the shipped default configuration, and every run's metrics
+   digest is checked against this code's episode at that default
+   (``episode.results_unchanged``, :data:`REFERENCE_DIGESTS`).
 5. **Monte Carlo scaling** (``montecarlo``): the same 8 runs of 20 s with 1
    and 2 worker processes, and the fixed start-up of one spawned worker
    (imports and the planner's first build), which short runs cannot amortise.
@@ -78,7 +82,7 @@ import numpy as np
 
 from jet_mj import interrupts
 from jet_mj.bench_figure import BENCH_FIGURE, plot_bench
-from jet_mj.bench_goals import GOALS, lookup
+from jet_mj.bench_goals import GOALS, format_value, lookup
 from jet_mj.environment import environment_difference, numerical_environment
 from jet_mj.metrics import (  # numpy only: MuJoCo is not loaded yet
     PATH_HEALTH_METRICS,
@@ -113,11 +117,12 @@ class ReferenceDigest:
 
     Attributes
     ----------
-    duration_s : the episode's duration, s (paper-multi, seed 0).
-    digest : the metrics digest over the metrics without the path-health counters.
+    duration_s : the episode's duration, s (paper-multi at its shipped default, seed 0).
+    digest : the episode's metrics digest (``digest`` in its ``metrics.json``).
     environment : :func:`jet_mj.environment.numerical_environment` where it was made.
-    reference_code_digest : the digest the reference code wrote for the same episode,
-        over its own metrics (:func:`reference_code_digest` of the metrics).
+    reference_code_digest : for an entry taken from another code, the digest that code
+        wrote over its own metrics (:func:`reference_code_digest`); ``None`` for an
+        entry this code makes.
     """
 
     duration_s: float
@@ -126,31 +131,31 @@ class ReferenceDigest:
     reference_code_digest: str | None = None
 
 
-# The rule "no optimisation may alter results": metrics digests of the bench's paper-multi
-# episode (seed 0), run with `jet-mj run paper-multi --duration D` and REFERENCE_OVERRIDES,
-# over the metrics without the path-health counters (PATH_HEALTH_METRICS). The episodes
-# are those of the code before any speed change (the parent of the commit that compiles
-# the path functions): reference_code_digest is the digest that code wrote, over its own
-# metrics, and `git log -S` on it finds that code. The tracking metrics
-# (jet_mj.metrics.TRACKING_METRICS) score the truth against the tracks and change no step
-# of an episode; `digest` covers them too, and the same episode gives both digests
-# (tests/test_bench.py). Every episode the bench runs is checked against the entry of its
-# duration and environment (episode.results_unchanged). A digest repeats only on its own
-# numerical environment (jet_mj.environment): where none is recorded, the bench reports
-# the difference instead of a result. Add an entry by running the reference code on the
-# new environment, then this code, whose reference_code_digest() must repeat it; change
-# one only with a change meant to alter results.
+# The results of the bench's episode: metrics digests of paper-multi (seed 0) at its
+# shipped default configuration (planner.path_solver = "rti", estimation.track_walls =
+# true), made by this code with `jet-mj run paper-multi --duration D --seed 0` (the
+# `digest` of its metrics.json, over every metric but the timings). Every episode the
+# bench runs (plain, with Rerun, interpreted, pooled) is checked against the entry of its
+# duration and environment (episode.results_unchanged): a change that alters results shows
+# as same_as_reference: false. Such changes are allowed; their quality is judged by paired
+# statistics (`jet-mj compare-solvers`, docs/solvers.md), and a change meant to alter
+# results regenerates these entries with the command above. The entries are this code's
+# own episodes, so no other code's digest stands beside them (reference_code_digest is
+# None). A digest repeats only on its own numerical environment (jet_mj.environment):
+# where none is recorded, the bench reports the difference instead of a result; add an
+# entry by running the command above on that environment.
 _LOCKED_AVX2 = {"mujoco": "4.0.1", "numpy": "2.4.6", "scipy": "1.17.1", "casadi": "3.8.2",
                 "blas_core": "Haswell", "machine": "x86_64"}
 REFERENCE_DIGESTS: tuple[ReferenceDigest, ...] = (
-    ReferenceDigest(1.0, "1b5044503757352c", _LOCKED_AVX2, "a605cb37eb80fe74"),
-    ReferenceDigest(60.0, "bb3b7a5439084cd7", _LOCKED_AVX2, "c37f23fe0817622c"),
+    ReferenceDigest(1.0, "5fbb75cf704b9ab0", _LOCKED_AVX2),
+    ReferenceDigest(60.0, "a000f68a98713816", _LOCKED_AVX2),
 )
-# What the reference code reported as 0.0 where there is no track (the metrics say null).
+# What metrics.json files written before the tracking metrics reported as 0.0 where there
+# is no track (the metrics say null).
 _NULL_WITHOUT_TRACKS = ("tracking_rmse_m", "cov_norm_mean_m2", "cov_norm_p95_m2")
-# The configuration of the reference code: the paper's unbounded tracks, which the
-# wall-aware default (estimation.track_walls) changes on purpose.
-REFERENCE_OVERRIDES: tuple[str, ...] = ("estimation.track_walls=false",)
+# Scenario overrides of the bench's episodes: none, they run the shipped default, the
+# configuration REFERENCE_DIGESTS are made with (listed as episode.overrides).
+REFERENCE_OVERRIDES: tuple[str, ...] = ()
 
 # Processes for the path solves of the bench's pooled episode (the machine's 2 cores).
 # The goals are judged on the default, serial episode; the pooled one is reported beside.
@@ -172,6 +177,8 @@ SNOPT_OPTIMALITY_TOL = 1e-7
 _F_FLOOR_S = 1e-3
 # Tight tolerances of the reference solves that check both sides reach one optimum.
 _TIGHT_TOL = 1e-10
+# The statuses of a path solve that delivered an optimised plan (the rest are fallbacks).
+_DELIVERED = ("solved", "relaxed", "retargeted")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -271,13 +278,14 @@ def drake_status() -> tuple[bool, str | None]:
 
 
 def reference_code_digest(values: Mapping[str, Any]) -> str:
-    """The digest the reference code would write for an episode with these metrics.
+    """The digest a ``metrics.json`` without the tracking metrics records for these metrics.
 
-    Its metrics had no tracking metrics (:data:`jet_mj.metrics.TRACKING_METRICS`) nor
-    path-health counters, and reported ``tracking_rmse_m`` and ``cov_norm_*`` as 0.0
-    where there was no track; this is :func:`jet_mj.metrics.metrics_digest` of
-    ``values`` put that way. Equal to a :class:`ReferenceDigest`'s
-    ``reference_code_digest``: the episode is the reference code's, step for step.
+    Such files have no tracking metrics (:data:`jet_mj.metrics.TRACKING_METRICS`) nor
+    path-health counters (:data:`jet_mj.metrics.PATH_HEALTH_METRICS`), and report
+    ``tracking_rmse_m`` and ``cov_norm_*`` as 0.0 where there is no track; this is
+    :func:`jet_mj.metrics.metrics_digest` of ``values`` put that way. It compares an
+    episode with one such a file records (a :class:`ReferenceDigest` taken from another
+    code keeps that code's digest as ``reference_code_digest``).
     """
     old = {k: (0.0 if k in _NULL_WITHOUT_TRACKS and v is None else v)
            for k, v in values.items() if k not in TRACKING_METRICS}
@@ -790,12 +798,17 @@ def _bench_path_ocp(cfg: BenchConfig, rec: _Recording, progress: Callable[[str],
             out.update(drake_available=False, reason=reason)
     ours = PathOptimizer(params, limits, detector)
     out["codegen"] = ours.codegen  # compiled derivative functions, or why not
+    out["problem"]["solver"] = params.solver
+    # The IPOPT twin: a converged IPOPT solve of every call ours answers, warm-started from
+    # its own shifted solution; the robot follows ours' plan.
+    ours_ipopt = PathOptimizer(dataclasses.replace(params, solver="ipopt"), limits, detector)
     with _env("JET_MJ_CODEGEN", "0"):  # the same solves, interpreted: speed-up and identity
         ours_interp = PathOptimizer(params, limits, detector)
     interp_ms: list[float] = []
     interp_same = 0
     ours_cold = PathOptimizer(params, limits, detector)
-    tight = dataclasses.replace(params, tolerance=_TIGHT_TOL, max_iter=1000)
+    # Cold solves are IPOPT's under either solver; the tight ones say so.
+    tight = dataclasses.replace(params, tolerance=_TIGHT_TOL, max_iter=1000, solver="ipopt")
     ours_tight = PathOptimizer(tight, limits, detector)
     drake_tight = (DrakePathOCP(params, limits, detector, optimality_tolerance=_TIGHT_TOL)
                    if drake is not None else None)
@@ -807,6 +820,7 @@ def _bench_path_ocp(cfg: BenchConfig, rec: _Recording, progress: Callable[[str],
     for c_idx, case in enumerate(cases):
         progress(f"path OCP: sequence {c_idx + 1}/{len(cases)}")
         ours.reset()
+        ours_ipopt.reset()
         ours_interp.reset()
         if drake is not None:
             drake.prev = None
@@ -820,13 +834,22 @@ def _bench_path_ocp(cfg: BenchConfig, rec: _Recording, progress: Callable[[str],
             kw = dict(start_pose=pose, start_cov_xy=case.cov_xy, goal_xy=case.goal,
                       time_to_go_s=ttg, mixture=gm, mixture_scale=scale,
                       arena_bounds_m=arena)
+            fallbacks0 = ours.stats.rti_fallbacks
             tic, cpu = time.perf_counter(), time.process_time()
             sol = ours.solve(t0_s=t, dt_out_s=dt, **kw)
             ours_ms = 1e3 * (time.perf_counter() - tic)
             row = {"seq": c_idx, "step": k, "kind": "warm" if sol.warm_started else "first",
                    "ours_ms": ours_ms, "ours_cpu_ms": 1e3 * (time.process_time() - cpu),
                    "ours_status": sol.status, "ours_iter": sol.iterations,
-                   "ours_j": sol.objective}
+                   "ours_j": sol.objective,
+                   # how ours answered: a real-time iteration, IPOPT after one, or IPOPT
+                   "ours_how": ("rti" if sol.solver_status == "rti" else "fallback"
+                                if ours.stats.rti_fallbacks > fallbacks0 else "ipopt")}
+            tic = time.perf_counter()
+            twin_ipopt = ours_ipopt.solve(t0_s=t, dt_out_s=dt, **kw)
+            row.update(ipopt_ms=1e3 * (time.perf_counter() - tic),
+                       ipopt_status=twin_ipopt.status, ipopt_iter=twin_ipopt.iterations,
+                       ipopt_j=twin_ipopt.objective, ipopt_warm=twin_ipopt.warm_started)
             tic = time.perf_counter()
             twin = ours_interp.solve(t0_s=t, dt_out_s=dt, **kw)
             interp_ms.append(1e3 * (time.perf_counter() - tic))
@@ -845,6 +868,8 @@ def _bench_path_ocp(cfg: BenchConfig, rec: _Recording, progress: Callable[[str],
                            drake_f=r["objective"])
                 x_ours = drake.pack(sol.knot_states, sol.knot_controls)
                 row["ours_f"] = drake.objective(x_ours)
+                row["ipopt_f"] = drake.objective(drake.pack(twin_ipopt.knot_states,
+                                                            twin_ipopt.knot_controls))
                 if sol.status in ("solved", "relaxed"):
                     checks.append(abs(drake.j_ll(x_ours) - sol.objective)
                                   / max(abs(sol.objective), 1e-12))
@@ -862,6 +887,7 @@ def _bench_path_ocp(cfg: BenchConfig, rec: _Recording, progress: Callable[[str],
             t = round(t + dt, 9)
             k += 1
     out.update(_ocp_summary(rows, drake is not None, checks))
+    out.update(_ipopt_summary(rows, ours.stats))
     ours_ms = [r["ours_ms"] for r in rows if r["kind"] != "cold"]
     out["interpreted"] = {**_stats_ms(interp_ms), "count": len(interp_ms),
                           "speedup_median": (float(np.median(interp_ms) / np.median(ours_ms))
@@ -976,6 +1002,70 @@ def _accuracy_summary(acc: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
+def _ipopt_summary(rows: list[dict[str, Any]], stats: Any) -> dict[str, Any]:
+    """Ours (``PathParams.solver``, RTI by default) against its IPOPT twin, call by call.
+
+    Parameters
+    ----------
+    rows : the timed solves of :func:`_bench_path_ocp` (``ours_*`` and ``ipopt_*`` fields).
+    stats : ``PathStats`` of ours over every sequence (its RTI steps and fallbacks).
+
+    Returns
+    -------
+    The ``path_ocp`` keys ``ipopt_median_ms``, ``ipopt_p95_ms``, ``rti_over_ipopt_median``,
+    ``objective_gap`` and ``rti`` (counts and times of the real-time iterations).
+    """
+    # The warm calls of the headline where the twin was warm-started too: the same problems.
+    warm = [r for r in rows if r["kind"] == "warm" and r.get("ipopt_warm")]
+    ours_ms = [r["ours_ms"] for r in warm]
+    ipopt_ms = [r["ipopt_ms"] for r in warm]
+    both = [r for r in warm if r["ours_status"] in _DELIVERED
+            and r["ipopt_status"] in _DELIVERED]
+    # J is J_LL (higher is better): a positive gap is an RTI plan worse than IPOPT's.
+    gap = np.array([(r["ipopt_j"] - r["ours_j"]) / max(abs(r["ipopt_j"]), _F_FLOOR_S)
+                    for r in both])
+    o, i = _stats_ms(ours_ms), _stats_ms(ipopt_ms)
+    by_how = {how: _stats_ms([r["ours_ms"] for r in warm if r["ours_how"] == how])
+              for how in ("rti", "fallback", "ipopt")}
+    answered = stats.rti_steps + stats.rti_fallbacks
+    return {
+        "ipopt_median_ms": i["p50_ms"], "ipopt_p95_ms": i["p95_ms"], "ipopt_max_ms": i["max_ms"],
+        "rti_over_ipopt_median": (o["p50_ms"] / i["p50_ms"] if warm else None),
+        "rti_over_ipopt_p95": (o["p95_ms"] / i["p95_ms"] if warm else None),
+        "ipopt": {"count": len(warm), "ours_median_ms": o["p50_ms"], "ours_p95_ms": o["p95_ms"],
+                  "ipopt_median_ms": i["p50_ms"], "ipopt_p95_ms": i["p95_ms"],
+                  "ipopt_max_ms": i["max_ms"],
+                  "ipopt_iterations_median": (float(np.median([r["ipopt_iter"] for r in warm]))
+                                              if warm else None),
+                  "ipopt_solved": sum(r["ipopt_status"] in _DELIVERED for r in warm),
+                  "ours_solved": sum(r["ours_status"] in _DELIVERED for r in warm),
+                  "how": ("an IPOPT twin (PathParams.solver = 'ipopt', warm-started from its "
+                          "own shifted solution) solves every call ours solves, in the same "
+                          "loop; the robot follows ours' plan; medians over the warm calls "
+                          "where both were warm-started")},
+        "objective_gap": {
+            "how": ("(J_ipopt - J_ours) / max(|J_ipopt|, floor_s), J = PathSolution.objective "
+                    "(J_LL, s, higher is better: positive = ours worse), over the warm calls "
+                    f"where both delivered a plan (status in {list(_DELIVERED)})"),
+            "floor_s": _F_FLOOR_S, "count": int(gap.size),
+            "median": float(np.median(gap)) if gap.size else None,
+            "p95": float(np.percentile(gap, 95)) if gap.size else None,
+            "max": float(gap.max()) if gap.size else None,
+            "min": float(gap.min()) if gap.size else None,
+            "within_1e-4": int(np.sum(np.abs(gap) <= _AGREE_RTOL)),
+        },
+        "rti": {"steps": stats.rti_steps, "fallbacks": stats.rti_fallbacks,
+                "fallback_share": (stats.rti_fallbacks / answered) if answered else None,
+                "solves": stats.solves,
+                "step_ms": by_how["rti"], "fallback_ms": by_how["fallback"],
+                "ipopt_ms": by_how["ipopt"],
+                "how": ("PathStats of ours over every sequence: continuation calls answered "
+                        "by real-time iterations (steps) and those IPOPT solved after the "
+                        "iterations missed the KKT thresholds (fallbacks); *_ms split ours' "
+                        "warm calls by how each was answered")},
+    }
+
+
 def _ocp_summary(rows: list[dict[str, Any]], with_drake: bool, checks: list[float]
                  ) -> dict[str, Any]:
     def side(kind_rows: list[dict[str, Any]]) -> dict[str, Any]:
@@ -998,6 +1088,10 @@ def _ocp_summary(rows: list[dict[str, Any]], with_drake: bool, checks: list[floa
             rel = [_rel(r["ours_f"], r["drake_f"]) for r in both]
             rel_plain = [_rel(r["ours_f"], r["drake_f"], 0.0) for r in both]
             rel_j = [_rel(r["ours_j"], r["drake_j"], 0.0) for r in both]
+            # The IPOPT twin's timed solves against DRAKE's (warm calls only).
+            both_ipopt = [r for r in kind_rows if r["drake_ok"] and r.get("ipopt_f") is not None
+                          and r["ipopt_status"] in ("solved", "relaxed")]
+            rel_ipopt = [_rel(r["ipopt_f"], r["drake_f"]) for r in both_ipopt]
             s.update({
                 "drake_median_ms": float(np.median(d_ms)),
                 "drake_p95_ms": float(np.percentile(d_ms, 95)),
@@ -1021,6 +1115,11 @@ def _ocp_summary(rows: list[dict[str, Any]], with_drake: bool, checks: list[floa
                                                     if rel_plain else None),
                 "objective_agree_plain_count": int(sum(v <= _AGREE_RTOL for v in rel_plain)),
                 "j_ll_rel_diff_max": float(max(rel_j)) if rel_j else None,
+                "ipopt_both_solved": len(both_ipopt),
+                "ipopt_objective_rel_diff_median": (float(np.median(rel_ipopt))
+                                                    if rel_ipopt else None),
+                "ipopt_objective_rel_diff_max": float(max(rel_ipopt)) if rel_ipopt else None,
+                "ipopt_objective_agree_count": int(sum(v <= _AGREE_RTOL for v in rel_ipopt)),
                 "objectives": {"ours": [r["ours_f"] for r in both],
                                "drake": [r["drake_f"] for r in both]},
                 "disagreements": [
@@ -1043,6 +1142,9 @@ def _ocp_summary(rows: list[dict[str, Any]], with_drake: bool, checks: list[floa
         "objective_rel_diff_max": w.get("objective_rel_diff_max"),
         "timed_objective_agree_share": (w["objective_agree_count"] / w["both_solved"]
                                         if w.get("both_solved") else None),
+        "ipopt_timed_objective_agree_share": (
+            w["ipopt_objective_agree_count"] / w["ipopt_both_solved"]
+            if w.get("ipopt_both_solved") else None),
         "objective_rtol": _AGREE_RTOL,
         "objective_floor_s": _F_FLOOR_S,
         "warm": w, "cold": c, "first_of_sequence": side(first),
@@ -1306,8 +1408,8 @@ def _bench_episode(cfg: BenchConfig, progress: Callable[[str], None]) -> dict[st
         wall = time.perf_counter() - tic
         m = result.metrics
         row = {"sim_s": m["duration_s"], "wall_s": wall, "digest": m.get("digest"),
-               # The digest over the metrics the reference run wrote (REFERENCE_DIGESTS).
-               "reference_view_digest": metrics_digest(m, without=PATH_HEALTH_METRICS),
+               "path_rti_steps": m.get("path_rti_steps"),
+               "path_rti_fallbacks": m.get("path_rti_fallbacks"),
                "realtime_factor": m["duration_s"] / wall,
                "episode_realtime_factor": m.get("realtime_factor"),
                "planner_ms_p50": m.get("planner_ms_p50"),
@@ -1372,17 +1474,20 @@ def _bench_episode(cfg: BenchConfig, progress: Callable[[str], None]) -> dict[st
         out["path_workers"] = pooled
         digests = [r["digest"] for r in plain_rows + rerun_rows]
         reference, difference = reference_digest(cfg.episode_s)
-        views = [r["reference_view_digest"]
-                 for r in plain_rows + rerun_rows + [interpreted, pooled]]
+        checked = [r["digest"] for r in plain_rows + rerun_rows + [interpreted, pooled]]
         out["results_unchanged"] = {
+            "how": ("every run's metrics digest against REFERENCE_DIGESTS: this code's "
+                    "episode at the shipped default (jet-mj run paper-multi --duration D "
+                    "--seed 0) on the same numerical environment"),
             "reference_digest": reference,
             "environment": numerical_environment(),
             "environment_difference": difference, "digests": digests,
-            "interpreted_digest": interpreted["digest"], "reference_view_digests": views,
+            "interpreted_digest": interpreted["digest"], "pooled_digest": pooled["digest"],
+            "checked_digests": checked,
             "compiled_equals_interpreted": all(d == interpreted["digest"] for d in digests),
             "pooled_equals_serial": all(d == pooled["digest"] for d in digests),
             "same_as_reference": (None if reference is None
-                                  else all(d == reference for d in views))}
+                                  else all(d == reference for d in checked))}
         if rerun_error is None:
             rr_row = _median_row(rerun_rows)
             rr_row["overhead_pct"] = 100.0 * (rr_row["wall_s"] / base["wall_s"] - 1.0)
@@ -1602,12 +1707,38 @@ def format_table(bench: dict[str, Any]) -> str:
     lines.append("versions: " + ", ".join(f"{k} {v[k]}" for k in sorted(v) if v[k]))
     rows = [("what", "p50 ms", "p95 ms", "max ms", "note")]
     po = bench.get("path_ocp", {})
-    rows.append(("path OCP warm, ours (IPOPT)", _fmt(g("path_ocp.median_ms")),
+    # A bench.json that names no solver holds IPOPT solves.
+    solver = str(g("path_ocp.problem.solver") or "ipopt").upper()
+    rows.append((f"path OCP warm, ours ({solver})", _fmt(g("path_ocp.median_ms")),
                  _fmt(g("path_ocp.p95_ms")), _fmt(g("path_ocp.max_ms")),
                  f"{_fmt(g('path_ocp.warm.count'), digits=0)} solves, CPU p50 "
                  f"{_fmt(g('path_ocp.warm.ours_cpu_median_ms'))} ms, functions "
                  + ("compiled" if g("path_ocp.codegen") in ("compiled", "cached")
                     else "interpreted")))
+    rti = g("path_ocp.rti") or {}
+    if rti:
+        share = rti.get("fallback_share")
+        rows.append(("  of which RTI steps", _fmt(g("path_ocp.rti.step_ms.p50_ms")),
+                     _fmt(g("path_ocp.rti.step_ms.p95_ms")),
+                     _fmt(g("path_ocp.rti.step_ms.max_ms")),
+                     f"RTI steps {rti.get('steps')}, IPOPT fallbacks {rti.get('fallbacks')} "
+                     f"({_fmt(None if share is None else 100 * share, '%', 1)}, fallback p50 "
+                     f"{_fmt(g('path_ocp.rti.fallback_ms.p50_ms'))} ms)"))
+    if g("path_ocp.ipopt_median_ms") is not None:
+        rows.append(("path OCP warm, IPOPT twin", _fmt(g("path_ocp.ipopt_median_ms")),
+                     _fmt(g("path_ocp.ipopt_p95_ms")), _fmt(g("path_ocp.ipopt_max_ms")),
+                     f"the same {_fmt(g('path_ocp.ipopt.count'), digits=0)} calls: "
+                     f"ours / IPOPT p50 {_fmt(g('path_ocp.rti_over_ipopt_median'), digits=3)}, "
+                     f"p95 {_fmt(g('path_ocp.rti_over_ipopt_p95'), digits=3)}; IPOPT "
+                     "iterations p50 "
+                     f"{_fmt(g('path_ocp.ipopt.ipopt_iterations_median'), digits=0)}"))
+    gap = g("path_ocp.objective_gap") or {}
+    if gap.get("count"):
+        pct = lambda v: "n/a" if v is None else f"{100 * v:.3g} %"  # noqa: E731
+        rows.append(("path OCP objective gap", "", "", "",
+                     f"(J_IPOPT - J_ours) / max(|J_IPOPT|, {gap.get('floor_s'):g} s) over "
+                     f"{gap['count']} calls: median {pct(gap.get('median'))}, p95 "
+                     f"{pct(gap.get('p95'))}, max {pct(gap.get('max'))} (> 0: ours worse)"))
     ip = bench.get("path_ocp", {}).get("interpreted") or {}
     if ip.get("p50_ms") is not None:
         rows.append(("path OCP, interpreted", _fmt(ip["p50_ms"]), _fmt(ip["p95_ms"]),
@@ -1630,8 +1761,11 @@ def format_table(bench: dict[str, Any]) -> str:
         rows.append(("path OCP objectives", "", "", "",
                      f"same optima at tight tolerances: {_fmt(g('path_ocp.objective_agree'))} "
                      f"(max rel. diff {'n/a' if tight is None else f'{tight:.1e}'}); timed "
-                     "solves within 1e-4: "
-                     f"{_fmt(100 * (g('path_ocp.timed_objective_agree_share') or 0), '%', 0)}"))
+                     "solves within 1e-4 of DRAKE's: ours "
+                     f"{_fmt(100 * (g('path_ocp.timed_objective_agree_share') or 0), '%', 0)}"
+                     + ("" if g("path_ocp.ipopt_timed_objective_agree_share") is None else
+                        ", IPOPT twin " + _fmt(
+                            100 * g("path_ocp.ipopt_timed_objective_agree_share"), "%", 0))))
     else:
         rows.append(("path OCP, DRAKE+SNOPT", "n/a", "n/a", "n/a", str(po.get("reason"))))
     for n in (1, 5, 10, 20):
@@ -1699,7 +1833,7 @@ def format_table(bench: dict[str, Any]) -> str:
     lines.append("goals:")
     for goal in (bench.get("goals") or {}).values():
         verdict = {True: "PASS", False: "FAIL", None: "n/a "}[goal["pass"]]
-        lines.append(f"  {verdict}  {goal['description']}: {_fmt(goal['value'])}")
+        lines.append(f"  {verdict}  {goal['description']}: {format_value(goal['value'])}")
     return "\n".join(lines)
 
 

@@ -22,6 +22,7 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
 BENCH_FIGURE = "bench"  # -> bench.png and bench.svg, beside bench.json
+_MARGIN_MIN = 1e-3  # the smallest goal margin drawn (log axis)
 
 
 def plot_bench(bench: Mapping[str, Any]) -> Figure:
@@ -29,17 +30,20 @@ def plot_bench(bench: Mapping[str, Any]) -> Figure:
 
     - *Goals*: each goal's margin, ``value / threshold`` for an upper bound and
       ``threshold / value`` for a lower bound, so that 1 is the threshold and
-      anything left of it passes (log scale; green pass, red fail, grey not
-      measured), labelled with the value and the threshold.
+      anything left of it passes (log scale, margins below 1e-3 drawn at 1e-3,
+      so an objective gap at or below zero shows as met; green pass, red fail,
+      grey not measured), labelled with the value and the threshold.
     - *Planning step against the team size*: p50 and p95 of the planning step
       (assignment + NBV + every path) and of the step with the belief update,
       for each ``n``, with the n = 5 goals and the n = 20 scaling bound
-      (4.5 x the n = 5 p50) as markers.
-    - *Path OCP*: median and p95 per solve, ours and DRAKE + SNOPT, warm and
-      cold (DRAKE bars missing when it was not installed).
-    - *Episode*: real-time factors of the 60 s episode without recorders, with
-      the path functions interpreted, with Rerun and with video, and the 5x and
-      3x goals.
+      (:data:`~jet_mj.bench_goals.GOALS` times the n = 5 p50) as markers.
+    - *Path OCP*: median and p95 per solve: ours (JET's default solver, RTI),
+      its IPOPT twin on the same calls (warm) and DRAKE + SNOPT, warm and cold
+      (bars missing where a side did not run), with the ratio ours / IPOPT and
+      the objective gap under the panel.
+    - *Episode*: real-time factors of the episode without recorders, with the
+      path functions interpreted, with two path workers, with Rerun and with
+      video, and the goals without recorders and with Rerun.
 
     Missing figures (``None``) are left out, never drawn as zero.
     """
@@ -54,10 +58,11 @@ def plot_bench(bench: Mapping[str, Any]) -> Figure:
     goals = bench.get("goals") or {}
     for row, (name, (_desc, key, op, thr)) in enumerate(GOALS.items()):
         value = get(key)
-        if value is None or value <= 0:
+        if value is None or (value <= 0 and op == ">="):
             ax_goal.text(1.0, row, "  not measured", va="center", fontsize=7, color="0.4")
             continue
-        margin = value / thr if op == "<=" else thr / value
+        # An upper bound met at or below zero (an objective gap) is drawn at the axis' end.
+        margin = max(value / thr, _MARGIN_MIN) if op == "<=" else thr / value
         passed = (goals.get(name) or {}).get("pass")
         passed = margin <= 1.0 if passed is None else passed
         ax_goal.barh(row, margin, color="#2ca02c" if passed else "#d62728", height=0.6)
@@ -67,9 +72,9 @@ def plot_bench(bench: Mapping[str, Any]) -> Figure:
     ax_goal.set_xscale("log")
     ax_goal.axvline(1.0, color="0.2", lw=1)
     lo, hi = ax_goal.get_xlim()
-    ax_goal.set_xlim(min(lo, 0.05), max(hi, 10.0))
+    ax_goal.set_xlim(max(min(lo, 0.05), 0.5 * _MARGIN_MIN), max(hi, 10.0))
     ax_goal.set_xlabel("measured / goal (left of 1 passes)")
-    ax_goal.set_title("speed goals", fontsize=10)
+    ax_goal.set_title("goals", fontsize=10)
 
     # Planning step against n.
     ns = sorted(int(k[1:]) for k in (bench.get("cycle") or {}) if k[1:].isdigit())
@@ -87,7 +92,7 @@ def plot_bench(bench: Mapping[str, Any]) -> Figure:
     p5 = get("cycle.n5.p50_ms")
     if p5 is not None and 20 in ns:
         ax_n.plot([20], [GOALS["cycle_n20_scaling"][3] * p5], "x", color="k", ms=7,
-                  label="n = 20 bound (4.5 x n = 5 p50)")
+                  label=f"n = 20 bound ({GOALS['cycle_n20_scaling'][3]:g} x n = 5 p50)")
     ax_n.set_xscale("log")
     ax_n.set_yscale("log")
     if ns:
@@ -99,29 +104,46 @@ def plot_bench(bench: Mapping[str, Any]) -> Figure:
     ax_n.set_title("planning step against the team size", fontsize=10)
 
     # Path OCP.
-    groups = [("warm", "path_ocp.warm"), ("cold", "path_ocp.cold")]
-    width = 0.38
-    for g, (_, key) in enumerate(groups):
-        for s, (side, colour) in enumerate((("ours", "C0"), ("drake", "C3"))):
-            med, p95 = get(f"{key}.{side}_median_ms"), get(f"{key}.{side}_p95_ms")
+    # A bench.json that names no solver holds IPOPT solves.
+    solver = str(lookup(bench, "path_ocp.problem.solver") or "ipopt").upper()
+    sides = ((f"ours ({solver})", "C0", {"warm": "path_ocp.warm.ours",
+                                         "cold": "path_ocp.cold.ours"}),
+             ("IPOPT twin", "C2", {"warm": "path_ocp.ipopt.ipopt"}),
+             ("DRAKE + SNOPT", "C3", {"warm": "path_ocp.warm.drake",
+                                      "cold": "path_ocp.cold.drake"}))
+    groups = ("warm", "cold")
+    width = 0.27
+    for g, group in enumerate(groups):
+        for s, (label, colour, keys) in enumerate(sides):
+            key = keys.get(group)
+            med = get(f"{key}_median_ms") if key else None
             if med is None:
                 continue
-            x = g + (s - 0.5) * width
-            ax_ocp.bar(x, med, width=width * 0.9, color=colour,
-                       label=("ours (CasADi + IPOPT)" if side == "ours" else "DRAKE + SNOPT")
-                       if g == 0 else None)
+            p95 = get(f"{key}_p95_ms")
+            x = g + (s - 1) * width
+            ax_ocp.bar(x, med, width=width * 0.9, color=colour, label=label if g == 0 else None)
             if p95 is not None:
-                ax_ocp.plot([x], [p95], "_", color="k", ms=14, mew=1.5,
+                ax_ocp.plot([x], [p95], "_", color="k", ms=12, mew=1.5,
                             label="p95" if g == 0 and s == 0 else None)
             ax_ocp.text(x, med, f"{med:.3g}", ha="center", va="bottom", fontsize=7)
     ax_ocp.axhline(GOALS["path_ocp_p95"][3], color="0.3", ls=":", lw=1,
                    label="p95 goal (warm)")
-    ax_ocp.set_xticks(range(len(groups)), [f"{g[0]} solves" for g in groups])
+    ratio = get("path_ocp.rti_over_ipopt_median")
+    gap_med, gap_p95 = get("path_ocp.objective_gap.median"), get("path_ocp.objective_gap.p95")
+    notes = []
+    if ratio is not None:
+        notes.append(f"ours / IPOPT p50 {ratio:.3g} (goal <= "
+                     f"{GOALS['path_ocp_rti_vs_ipopt'][3]:g})")
+    if gap_med is not None and gap_p95 is not None:
+        notes.append(f"objective gap median {100 * gap_med:.2g} %, p95 {100 * gap_p95:.2g} %")
+    if notes:
+        ax_ocp.set_xlabel("; ".join(notes), fontsize=7)
+    ax_ocp.set_xticks(range(len(groups)), [f"{g} solves" for g in groups])
     ax_ocp.set_yscale("log")
-    lo, hi = ax_ocp.get_ylim()  # the goal line is not part of autoscaling
-    ax_ocp.set_ylim(min(lo, 0.5 * GOALS["path_ocp_p95"][3]), hi)
+    lo, hi = ax_ocp.get_ylim()  # the goal line is not part of autoscaling; room for the legend
+    ax_ocp.set_ylim(min(lo, 0.5 * GOALS["path_ocp_p95"][3]), hi * 4.0)
     ax_ocp.set_ylabel("ms per solve (median bar)")
-    ax_ocp.legend(fontsize=7)
+    ax_ocp.legend(fontsize=7, loc="upper right")
     ax_ocp.set_title("path OCP, the same problems", fontsize=10)
 
     # Episode.

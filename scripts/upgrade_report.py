@@ -64,10 +64,9 @@ def lifted_bounds(pyproject: Path) -> int:
 def probe(out: Path) -> int:
     import numpy as np
 
-    from jet_mj.bench import PATH_HEALTH_METRICS, REFERENCE_OVERRIDES, reference_digest
+    from jet_mj.bench import REFERENCE_OVERRIDES, reference_digest
     from jet_mj.environment import numerical_environment
     from jet_mj.episode import run_episode, spawn_rngs
-    from jet_mj.metrics import metrics_digest
     from jet_mj.record.video import VideoParams, VideoRecorder
     from jet_mj.scenario import load_scenario, resolve
 
@@ -82,7 +81,7 @@ def probe(out: Path) -> int:
         doc["digests"][f"{name} {duration:g} s"] = m["digest"]
     m = run_episode(scenario("paper-multi", ["duration_s=1.0", *REFERENCE_OVERRIDES])).metrics
     reference, difference = reference_digest(1.0)
-    doc["bench_reference"] = {"digest": metrics_digest(m, without=PATH_HEALTH_METRICS),
+    doc["bench_reference"] = {"digest": m["digest"],
                               "reference": reference, "environment_difference": difference}
     frames: list = []
     s = scenario("paper-multi", [f"duration_s={FRAME_AT_S}"])

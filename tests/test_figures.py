@@ -241,9 +241,12 @@ def test_bench_figure_shows_each_goal_against_its_threshold(tmp_path: Path) -> N
     from jet_mj.bench import GOALS
 
     bench = {"date": "2026-12-14T00:00:00+00:00", "quick": False,
-             "path_ocp": {"ratio_median": 0.1, "p95_ms": 8.0,
+             "path_ocp": {"ratio_median": 0.1, "p95_ms": 8.0, "rti_over_ipopt_median": 0.2,
+                          "objective_gap": {"median": -1e-5, "p95": 0.01},
+                          "problem": {"solver": "rti"},
                           "warm": {"ours_median_ms": 4.6, "ours_p95_ms": 8.0,
                                    "drake_median_ms": None, "drake_p95_ms": None},
+                          "ipopt": {"ipopt_median_ms": 23.0, "ipopt_p95_ms": 40.0},
                           "cold": {"ours_median_ms": 8.6, "ours_p95_ms": 11.8}},
              "cycle": {"n1": {"p50_ms": 4.0, "p95_ms": 15.0}, "n5": {"p50_ms": 30.0,
                                                                    "p95_ms": 90.0},
@@ -262,13 +265,18 @@ def test_bench_figure_shows_each_goal_against_its_threshold(tmp_path: Path) -> N
               for b in ax_goal.patches}
     rows = {name: k for k, name in enumerate(GOALS)}
     assert rows["montecarlo_scaling"] not in widths and len(widths) == len(GOALS) - 1
-    assert widths[rows["cycle_n5_p50"]][0] == pytest.approx(30.0 / 15.0)
+    assert widths[rows["cycle_n5_p50"]][0] == pytest.approx(30.0 / GOALS["cycle_n5_p50"][3])
+    assert widths[rows["path_ocp_rti_vs_ipopt"]][0] == pytest.approx(0.2 / 0.25)
+    assert widths[rows["path_ocp_gap_p95"]][0] == pytest.approx(0.01 / 0.05)
+    # A gap below zero (RTI better than IPOPT) meets its bound: drawn at the axis' end.
+    assert widths[rows["path_ocp_gap_median"]][0] == pytest.approx(1e-3)
     assert widths[rows["episode_rtf"]][0] == pytest.approx(5.0 / 2.5)
     assert widths[rows["path_ocp_vs_drake"]][0] == pytest.approx(0.1)
     green, red = widths[rows["path_ocp_vs_drake"]][1], widths[rows["cycle_n5_p50"]][1]
     assert green[1] > green[0] and red[0] > red[1]
-    # Without DRAKE only our two bars; the episode panel draws the two measured factors.
-    assert len(ax_ocp.patches) == 2
+    # Without DRAKE: ours warm and cold, and the IPOPT twin (warm only); the episode
+    # panel draws the two measured factors.
+    assert len(ax_ocp.patches) == 3
     assert sorted(round(b.get_height(), 2) for b in ax_ep.patches) == [2.4, 2.5]
     (png,) = save_figure(fig, tmp_path / "bench", ("png",))
     assert png.read_bytes().startswith(b"\x89PNG")
