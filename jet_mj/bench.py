@@ -147,8 +147,8 @@ class ReferenceDigest:
 _LOCKED_AVX2 = {"mujoco": "4.0.1", "numpy": "2.4.6", "scipy": "1.17.1", "casadi": "3.8.2",
                 "blas_core": "Haswell", "machine": "x86_64"}
 REFERENCE_DIGESTS: tuple[ReferenceDigest, ...] = (
-    ReferenceDigest(1.0, "5fbb75cf704b9ab0", _LOCKED_AVX2),
-    ReferenceDigest(60.0, "a000f68a98713816", _LOCKED_AVX2),
+    ReferenceDigest(1.0, "0b48291ebf7de803", _LOCKED_AVX2),
+    ReferenceDigest(60.0, "05336643ff737183", _LOCKED_AVX2),
 )
 # What metrics.json files written before the tracking metrics reported as 0.0 where there
 # is no track (the metrics say null).

@@ -266,8 +266,9 @@ TIMING_METRICS = frozenset(m.name for m in METRICS if m.timing)
 """The machine-dependent metrics (wall times, ``*_ms``, ``realtime_factor``)."""
 
 DIGEST_KEY = "digest"
-#: The path OCP's health counters. The bench's reference digests
-#: (``jet_mj.bench.REFERENCE_DIGESTS``) are taken over the metrics without them.
+#: The path OCP's health counters. ``metrics.json`` files without the tracking metrics
+#: have none, so ``jet_mj.bench.reference_code_digest`` leaves them out; the bench's
+#: reference digests (``jet_mj.bench.REFERENCE_DIGESTS``) cover them.
 PATH_HEALTH_METRICS = ("path_goal_retargets", "path_keepout_dropped", "path_limits_dropped",
                        "path_solves", "path_rti_steps", "path_rti_fallbacks")
 # Metrics added after files were first written: a metrics.json may lack them.
