@@ -29,14 +29,20 @@ active set). The dynamics multipliers follow from stationarity in the
 states, ``J_DS' lambda_D = -(grad f + H dw + J_OS' lambda_O + lambda_xS)``,
 one triangular solve, so the next step's Hessian has its curvature terms.
 
-Acceptance
-----------
-After the step the KKT residual is evaluated at the new iterate: primal
+Stopping and acceptance
+-----------------------
+After each step the KKT residual is evaluated at the new iterate: primal
 infeasibility (the worst bound or constraint violation, metres or radians) and
 stationarity ``|grad f + J' lambda_g + lambda_x|_inf`` (over the free
 variables; the fixed start's multipliers take up the rest, as in IPOPT).
-The caller accepts the step when both are below its thresholds, else falls
-back to IPOPT from the same warm start.
+The iterations stop once both are below the caller's thresholds, after at
+most ``iterations`` steps; the caller keeps the result when they are, and
+otherwise solves the call with IPOPT from the same warm start.
+
+The QP solver hot-starts from its own previous call's active set, so each
+:class:`RealTimeIteration` belongs to one robot's optimiser (its plans then
+depend on its own calls only), and a QP that fails replaces the solver, whose
+state a failure leaves broken.
 """
 
 from __future__ import annotations
@@ -122,7 +128,7 @@ class _Discard(io.TextIOBase):
 
 
 @contextlib.contextmanager
-def _silent_c_output() -> Iterator[None]:
+def _quiet_casadi() -> Iterator[None]:
     """Discard what CasADi's plugins print meanwhile (CasADi routes it to ``sys.stdout``).
 
     qpOASES prints its licence on construction and its failures (an infeasible QP,
@@ -189,7 +195,7 @@ class RealTimeIteration:
         """A fresh QP solver: qpOASES hot-starts every call from the last one's active set,
         and after a failure from a broken one, so a failure starts over."""
         nu, na = self._qp_shape
-        with _silent_c_output():  # the solver object is made with the call buffer
+        with _quiet_casadi():  # the solver object is made with the call buffer
             qp = ca.conic("path_rti_qp", "qpoases",
                           {"h": ca.Sparsity.dense(nu, nu), "a": ca.Sparsity.dense(na, nu)},
                           {"printLevel": "none", "error_on_fail": False})
@@ -251,7 +257,7 @@ class RealTimeIteration:
         args = [np.zeros(a.size) for a in self._qp.args]
         for name, value in kw.items():
             args[self._qp_in[name]] = np.asarray(value).ravel(order="F")
-        with _silent_c_output():
+        with _quiet_casadi():
             res = self._qp(*args)
         ok = bool(self._qp.stats().get("success", False))
         out = tuple(res[self._qp_out[k]].copy() for k in ("x", "lam_a", "lam_x"))
