@@ -275,7 +275,8 @@ class RealTimeIteration:
     def _sqp_step(self, w, lam_g, par, lbx, ubx, grad, g, jac):
         s, u, d, o, fx = self._s, self._u, self._d, self._o, self._fixed
         h = self._hessian(w, par, lam_g)
-        # Far mixture terms leave subnormal entries, which slow LAPACK a hundredfold.
+        # Far mixture terms leave entries near underflow: no curvature, and subnormal
+        # arithmetic is slow on most CPUs.
         h[np.abs(h) < 1e-150] = 0.0
         j_ds = jac[np.ix_(d, s)]
         d0 = lbx[fx] - w[fx]  # zero after the clip; kept for exactness
