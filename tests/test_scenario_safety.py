@@ -115,7 +115,8 @@ def _string_fields(cls: type, prefix: str = "") -> list[str]:
 # name a file: give it containment (no escape from models_dir() or the
 # scenario's folder, symlinks resolved) and a test before adding it here.
 FREE_TEXT = {"name", "description"}
-CHOICES = {"sensor.preset", "planner.name", "planner.assignment_cost", "prior.kind",
+CHOICES = {"sensor.preset", "planner.name", "planner.assignment_cost", "planner.path_solver",
+           "prior.kind",
            "faults[].kind", "faults[].mode", "faults[].channel", "faults[].solver"}
 
 

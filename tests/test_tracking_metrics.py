@@ -9,8 +9,10 @@
   recorded runs:
 
   1. a real paper-multi episode of 1 s, which confirms no track;
-  2. a real paper-multi episode of 10 s with ``sensor.clutter_rate = 1``, whose
-     clutter confirms false tracks, and where OI 2's associated track changes id;
+  2. a real paper-multi episode of 10 s with ``sensor.clutter_rate = 1`` (and the
+     IPOPT path solver, whose episode this is), whose clutter confirms false tracks,
+     and where OI 2's associated track changes id; every association in it lasts at
+     least two steps, which Stone Soup's ``TimeRangeAssociation`` needs;
   3. a run built by hand as ``trajectory.npz`` arrays (:func:`crossing_run`): two
      OIs cross, a track follows OI 0 through the crossing and then OI 1, a
      duplicate track, a false track far off, an interrupted association, and an
@@ -267,7 +269,7 @@ def no_track_run(tmp_path_factory: pytest.TempPathFactory) -> Recorded:
 @pytest.fixture(scope="module")
 def clutter_run(tmp_path_factory: pytest.TempPathFactory) -> Recorded:
     return _real_run(tmp_path_factory.mktemp("clutter"),
-                     ["duration_s=10", "sensor.clutter_rate=1.0"])
+                     ["duration_s=10", "sensor.clutter_rate=1.0", "planner.path_solver=ipopt"])
 
 
 @pytest.fixture(scope="module")
