@@ -384,10 +384,11 @@ class PathSolution:
     success : ``status == "solved"``: converged, every constraint met.
     objective : ``J_LL`` of ``reference`` (Simpson on the knots for solves; a fine
         trapezoid for fallbacks), seconds; the pruned components are not counted.
-    iterations : NLP iterations (0 when the solver was not run).
+    iterations : NLP iterations, or the SQP steps of a kept real-time iteration (0 when
+        no solver ran).
     solve_ms : wall time of the whole call, milliseconds (not part of determinism).
-    solver_status : the solver's return status, or why it was not run
-        (``"forced"``, ``"exception: ..."``).
+    solver_status : ``"rti"`` for a kept real-time iteration, else IPOPT's return status,
+        or why no solver ran (``"forced"``, ``"exception: ..."``).
     warm_started : the NLP started from the shifted previous solution.
     n_components : belief components passed to the NLP (after pruning).
     pruned_bound_s : upper bound on the ``J_LL`` of the dropped components, seconds.
